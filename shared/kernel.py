@@ -1,0 +1,287 @@
+"""Compiled (numba) kernels: the one implementation of geometry, inference and the trial loop.
+
+Everything here is scalar code over plain numpy arrays, compiled once per
+machine (``cache=True``). Each robot of a batch is simulated by its own loop
+with its own arithmetic, so a trial's result never depends on its batch.
+``shared.maze``, ``shared.fuzzy`` and ``shared.sim`` wrap these with
+validated, documented interfaces; nothing else should call them.
+
+Conventions: lengths m, angles rad, boxes (K, 4) float64 rows (x0, y0, x1, y1),
+MF centres float64 increasing, rules int64 (R, 6) with 1-based MF ids.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True, fastmath=False)
+_TINY = 1e-12
+
+
+@_jit
+def ray_distance(x, y, direction, width, height, boxes):
+    """Distance from (x, y) inside the walls along ``direction`` to the first wall or box edge."""
+    dx, dy = math.cos(direction), math.sin(direction)
+    t = math.inf
+    if dx > _TINY:
+        t = min(t, (width - x) / dx)
+    elif dx < -_TINY:
+        t = min(t, -x / dx)
+    if dy > _TINY:
+        t = min(t, (height - y) / dy)
+    elif dy < -_TINY:
+        t = min(t, -y / dy)
+    flat_x, flat_y = abs(dx) <= _TINY, abs(dy) <= _TINY
+    inv_x = 0.0 if flat_x else 1.0 / dx
+    inv_y = 0.0 if flat_y else 1.0 / dy
+    for k in range(boxes.shape[0]):
+        x0, y0, x1, y1 = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]
+        if flat_x:
+            if x < x0 or x > x1:
+                continue
+            tx0, tx1 = -math.inf, math.inf
+        else:
+            a, b = (x0 - x) * inv_x, (x1 - x) * inv_x
+            tx0, tx1 = min(a, b), max(a, b)
+        if flat_y:
+            if y < y0 or y > y1:
+                continue
+            ty0, ty1 = -math.inf, math.inf
+        else:
+            a, b = (y0 - y) * inv_y, (y1 - y) * inv_y
+            ty0, ty1 = min(a, b), max(a, b)
+        enter, leave = max(tx0, ty0), min(tx1, ty1)
+        if enter <= leave and leave >= 0.0:
+            t = min(t, max(enter, 0.0))
+    return t
+
+
+@_jit
+def clearance(x, y, width, height, boxes):
+    """Distance from (x, y) to the nearest wall or box (0 inside a box, < 0 outside the walls)."""
+    d = min(min(x, width - x), min(y, height - y))
+    for k in range(boxes.shape[0]):
+        gx = max(max(boxes[k, 0] - x, x - boxes[k, 2]), 0.0)
+        gy = max(max(boxes[k, 1] - y, y - boxes[k, 3]), 0.0)
+        d = min(d, math.sqrt(gx * gx + gy * gy))
+    return d
+
+
+@_jit
+def memberships(value, centres, out):
+    """Triangular-partition memberships of ``value`` into ``out`` (K,); shoulders at the ends."""
+    out[:] = 0.0
+    n = centres.shape[0]
+    if value <= centres[0]:
+        out[0] = 1.0
+        return
+    if value >= centres[n - 1]:
+        out[n - 1] = 1.0
+        return
+    j = 0
+    while value > centres[j + 1]:
+        j += 1
+    u = (value - centres[j]) / (centres[j + 1] - centres[j])
+    out[j] = 1.0 - u
+    out[j + 1] = u
+
+
+@_jit
+def memberships_many(values, centres, out):
+    """Memberships of values (N,) -> out (N, K)."""
+    for i in range(values.shape[0]):
+        memberships(values[i], centres, out[i])
+
+
+@_jit
+def _linear_piece(a, b, t):
+    """The aggregate max(min(a, 1 - t), min(b, t)) of two neighbouring clipped MFs at t."""
+    return max(min(a, 1.0 - t), min(b, t))
+
+
+@_jit
+def centroid(strengths, centres, pts):
+    """Exact centroid of max_k min(strengths[k], MF_k) over [centres[0], centres[-1]]; 0 if empty.
+
+    Strengths lie in [0, 1]. Between centres j and j+1 the aggregate is
+    max(min(a, 1-t), min(b, t)), linear between the sorted points
+    0 < {1/2, a, b, 1-a, 1-b} < 1. ``pts`` is (5,) scratch space.
+    """
+    area = 0.0
+    moment = 0.0
+    for j in range(centres.shape[0] - 1):
+        a, b = strengths[j], strengths[j + 1]
+        if a <= 0.0 and b <= 0.0:
+            continue
+        pts[0], pts[1], pts[2], pts[3], pts[4] = 0.5, a, b, 1.0 - a, 1.0 - b
+        for i in range(1, 5):
+            v = pts[i]
+            k = i
+            while k > 0 and pts[k - 1] > v:
+                pts[k] = pts[k - 1]
+                k -= 1
+            pts[k] = v
+        i0 = 0.0
+        i1 = 0.0
+        t0 = 0.0
+        f0 = _linear_piece(a, b, 0.0)
+        for i in range(6):
+            t1 = pts[i] if i < 5 else 1.0
+            f1 = _linear_piece(a, b, t1)
+            dt = t1 - t0
+            i0 += dt * (f0 + f1) * 0.5
+            i1 += dt * (t0 * (2.0 * f0 + f1) + t1 * (f0 + 2.0 * f1)) / 6.0
+            t0, f0 = t1, f1
+        h, c = centres[j + 1] - centres[j], centres[j]
+        area += h * i0
+        moment += h * (c * i0 + h * i1)
+    if area <= 0.0:
+        return 0.0
+    return moment / area
+
+
+@_jit
+def centroid_many(strengths, centres, out):
+    """Centroids of rows of output-MF strengths (N, K) -> out (N,)."""
+    pts = np.empty(5)
+    for i in range(strengths.shape[0]):
+        out[i] = centroid(strengths[i], centres, pts)
+
+
+@_jit
+def _strengths(rules, mu, cutoff, act, agg):
+    """Firing strengths of rules (R, 6) given memberships mu (S, M).
+
+    Adds taking-part strengths (>= cutoff) to ``act`` (R,) and writes each
+    output MF's max taking-part strength to ``agg`` (K,).
+    """
+    agg[:] = 0.0
+    n_sensors = mu.shape[0]
+    for r in range(rules.shape[0]):
+        w = mu[0, rules[r, 0] - 1]
+        for s in range(1, n_sensors):
+            w *= mu[s, rules[r, s] - 1]
+        if w >= cutoff:
+            act[r] += w
+            k = rules[r, n_sensors] - 1
+            if w > agg[k]:
+                agg[k] = w
+
+
+@_jit
+def strengths_many(rules, distances, input_centres, out):
+    """Raw firing strengths: distances (N, S) -> out (N, R), before the cut-off."""
+    n_sensors = distances.shape[1]
+    mu = np.empty((n_sensors, input_centres.shape[0]))
+    for i in range(distances.shape[0]):
+        for s in range(n_sensors):
+            memberships(distances[i, s], input_centres, mu[s])
+        for r in range(rules.shape[0]):
+            w = mu[0, rules[r, 0] - 1]
+            for s in range(1, n_sensors):
+                w *= mu[s, rules[r, s] - 1]
+            out[i, r] = w
+
+
+@_jit
+def steer_many(rules, distances, input_centres, output_centres, cutoff, out):
+    """Steering angles: distances (N, S) -> out (N,) in rad, + = clockwise."""
+    n_sensors = distances.shape[1]
+    mu = np.empty((n_sensors, input_centres.shape[0]))
+    act = np.zeros(rules.shape[0])
+    agg = np.empty(output_centres.shape[0])
+    pts = np.empty(5)
+    for i in range(distances.shape[0]):
+        for s in range(n_sensors):
+            memberships(distances[i, s], input_centres, mu[s])
+        _strengths(rules, mu, cutoff, act, agg)
+        out[i] = centroid(agg, output_centres, pts)
+
+
+@_jit
+def sense_many(x, y, heading, angles, max_range, width, height, boxes, out):
+    """Noise-free ranges: poses (N,) -> out (N, len(angles)), clipped to max_range."""
+    for i in range(x.shape[0]):
+        for s in range(angles.shape[0]):
+            d = ray_distance(x[i], y[i], heading[i] + angles[s], width, height, boxes)
+            out[i, s] = min(d, max_range)
+
+
+@_jit
+def move(x, y, heading, theta, speed, dt, max_turn_rate):
+    """Exact constant-(v, ω) arc step; ω = ω_max θ/π, heading += -ω dt, wrapped to [-π, π)."""
+    dpsi = -(max_turn_rate * dt / math.pi) * theta
+    half = 0.5 * dpsi
+    chord = speed * dt if half == 0.0 else speed * dt * math.sin(half) / half
+    mid = heading + half
+    x = x + chord * math.cos(mid)
+    y = y + chord * math.sin(mid)
+    heading = (heading + dpsi + math.pi) % (2.0 * math.pi) - math.pi
+    return x, y, heading
+
+
+@_jit
+def trials(
+    rule_sets,
+    start,
+    noise,
+    robot,
+    angles,
+    input_centres,
+    output_centres,
+    cutoff,
+    max_steps,
+    width,
+    height,
+    boxes,
+    distance,
+    collided,
+    steps,
+    activity,
+    trajectory,
+):
+    """Run one trial per rule set (B, R, 6) from ``start`` (x, y, heading).
+
+    robot: (speed, dt, max_turn_rate, radius, max_range). noise: (B, T, S)
+    additive sensor noise (T = 0: none). Outputs: distance (B,), collided (B,),
+    steps (B,), activity (B, R), trajectory (B, T', 3) float32 (T' = 0: not recorded).
+    """
+    speed, dt, max_turn_rate, radius, max_range = robot[0], robot[1], robot[2], robot[3], robot[4]
+    n_sensors = angles.shape[0]
+    mu = np.empty((n_sensors, input_centres.shape[0]))
+    agg = np.empty(output_centres.shape[0])
+    pts = np.empty(5)
+    noisy = noise.shape[1] > 0
+    record = trajectory.shape[1] > 0
+    for b in range(rule_sets.shape[0]):
+        rules = rule_sets[b]
+        act = activity[b]
+        act[:] = 0.0
+        x, y, psi = start[0], start[1], start[2]
+        reach = 0.0
+        hit = False
+        n = 0
+        while n < max_steps:
+            for s in range(n_sensors):
+                d = min(ray_distance(x, y, psi + angles[s], width, height, boxes), max_range)
+                if noisy:
+                    d = min(max(d + noise[b, n, s], 0.0), max_range)
+                memberships(d, input_centres, mu[s])
+            _strengths(rules, mu, cutoff, act, agg)
+            theta = centroid(agg, output_centres, pts)
+            x, y, psi = move(x, y, psi, theta, speed, dt, max_turn_rate)
+            reach = max(reach, math.hypot(x - start[0], y - start[1]))
+            if record:
+                trajectory[b, n, 0] = x
+                trajectory[b, n, 1] = y
+                trajectory[b, n, 2] = psi
+            n += 1
+            if clearance(x, y, width, height, boxes) <= radius:
+                hit = True
+                break
+        distance[b] = reach
+        collided[b] = hit
+        steps[b] = n

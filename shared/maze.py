@@ -1,0 +1,217 @@
+"""Mazes (paper §2.2): a W × H rectangle of walls, axis-aligned box obstacles, named starts.
+
+Coordinates are metres, (0, 0) the bottom-left corner; headings are radians,
+counter-clockwise from +x. Space is continuous: ranges come from exact ray
+casting, collisions from the distance between the robot's disc and each box.
+
+File format (JSON), e.g. ``shared/mazes/corridor.json``::
+
+    {"name": "corridor",
+     "size": [4.0, 4.0],                         # W, H in m
+     "obstacles": [[x0, y0, x1, y1], ...],       # boxes in m, x0 < x1, y0 < y1
+     "starts": {"left": [x, y, heading], ...},   # m, m, rad; the first is the default
+     "goal": [x, y]}                             # optional, m
+
+Obstacles must lie inside the walls and must not overlap (they may touch);
+a start must lie inside the walls and outside every obstacle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from shared import kernel
+
+SENSOR_ANGLES = (0.0, math.pi / 4, math.pi / 2, -math.pi / 4, -math.pi / 2)
+"""Sensor directions from straight ahead, rad, in rule-field order (SPEC.md)."""
+MAX_RANGE = 5.0
+"""Maximum sensor range, m."""
+BUILTIN = ("corridor", "warehouse")
+
+
+class MazeError(ValueError):
+    """A maze description that cannot be used; the message names the maze and what is wrong."""
+
+    def __init__(self, where: str, detail: str) -> None:
+        super().__init__(f"{where}: {detail}")
+        self.detail = detail
+
+
+@dataclass(frozen=True)
+class Maze:
+    """A maze; see the module docstring for units. Validated on construction."""
+
+    size: tuple[float, float]
+    obstacles: tuple[tuple[float, float, float, float], ...] = ()
+    starts: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    goal: tuple[float, float] | None = None
+    name: str = "maze"
+
+    def __post_init__(self) -> None:
+        where = self.name
+        size = _floats(self.size, 2, where, "size")
+        if size[0] <= 0 or size[1] <= 0:
+            raise MazeError(where, f"size must be positive, got {list(size)}")
+        w, h = size
+        boxes = tuple(_floats(o, 4, where, f"obstacle {i}") for i, o in enumerate(self.obstacles))
+        for i, (x0, y0, x1, y1) in enumerate(boxes):
+            if not (x0 < x1 and y0 < y1):
+                raise MazeError(where, f"obstacle {i} {[x0, y0, x1, y1]} has zero or negative size")
+            if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
+                raise MazeError(
+                    where, f"obstacle {i} {[x0, y0, x1, y1]} lies outside the {w:g} x {h:g} m walls"
+                )
+        for i in range(len(boxes)):
+            for j in range(i):
+                a, b = boxes[i], boxes[j]
+                if min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1]):
+                    raise MazeError(where, f"obstacles {j} and {i} overlap")
+        if not isinstance(self.starts, dict) or not self.starts:
+            raise MazeError(where, "needs at least one named start")
+        starts = {}
+        for name, pose in self.starts.items():
+            x, y, psi = _floats(pose, 3, where, f"start {name!r}")
+            if not (0 < x < w and 0 < y < h):
+                raise MazeError(where, f"start {name!r} ({x:g}, {y:g}) lies outside the walls")
+            for i, (x0, y0, x1, y1) in enumerate(boxes):
+                if x0 <= x <= x1 and y0 <= y <= y1:
+                    raise MazeError(where, f"start {name!r} ({x:g}, {y:g}) lies inside obstacle {i}")
+            starts[str(name)] = (x, y, psi)
+        goal = None if self.goal is None else _floats(self.goal, 2, where, "goal")
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "obstacles", boxes)
+        object.__setattr__(self, "starts", starts)
+        object.__setattr__(self, "goal", goal)
+        object.__setattr__(self, "_boxes", np.array(boxes, dtype=float).reshape(-1, 4))
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, doc: object, where: str = "maze") -> Maze:
+        """Build from the JSON document structure; errors name ``where`` and the field."""
+        if not isinstance(doc, dict):
+            raise MazeError(where, "a maze must be a JSON object")
+        for key in ("size", "starts"):
+            if key not in doc:
+                raise MazeError(where, f"missing field {key!r}")
+        unknown = set(doc) - {"name", "size", "obstacles", "starts", "goal"}
+        if unknown:
+            raise MazeError(where, f"unknown field {sorted(unknown)[0]!r}")
+        if not isinstance(doc["starts"], dict):
+            raise MazeError(where, "'starts' must map names to [x, y, heading]")
+        return cls(
+            size=doc["size"],
+            obstacles=tuple(doc.get("obstacles", ())),
+            starts=dict(doc["starts"]),
+            goal=doc.get("goal"),
+            name=str(doc.get("name", where)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> Maze:
+        """Read a maze JSON file."""
+        path = Path(path)
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise MazeError(str(path), "no such maze file") from None
+        except json.JSONDecodeError as exc:
+            raise MazeError(str(path), f"not valid JSON ({exc})") from None
+        if isinstance(doc, dict):
+            doc.setdefault("name", path.stem)
+        try:
+            return cls.from_dict(doc, where=str(path))
+        except MazeError as exc:
+            raise MazeError(str(path), exc.detail) from None
+
+    @classmethod
+    def builtin(cls, name: str) -> Maze:
+        """One of :data:`BUILTIN`."""
+        if name not in BUILTIN:
+            raise MazeError(name, f"no such built-in maze (choose from {', '.join(BUILTIN)})")
+        text = resources.files("shared.mazes").joinpath(f"{name}.json").read_text()
+        return cls.from_dict(json.loads(text), where=name)
+
+    @classmethod
+    def resolve(cls, name_or_path: str) -> Maze:
+        """A built-in maze by name, else a maze file by path."""
+        if name_or_path in BUILTIN:
+            return cls.builtin(name_or_path)
+        if not Path(name_or_path).exists():
+            raise MazeError(name_or_path, f"neither a built-in maze ({', '.join(BUILTIN)}) nor a maze file")
+        return cls.load(name_or_path)
+
+    def to_dict(self) -> dict:
+        """The JSON document structure (round-trips through :meth:`from_dict`)."""
+        doc = {
+            "name": self.name,
+            "size": list(self.size),
+            "obstacles": [list(o) for o in self.obstacles],
+            "starts": {k: list(v) for k, v in self.starts.items()},
+        }
+        if self.goal is not None:
+            doc["goal"] = list(self.goal)
+        return doc
+
+    # -- geometry ---------------------------------------------------------------------------
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the maze's diagonal, m."""
+        return math.hypot(*self.size)
+
+    def start_pose(self, start: str | None = None) -> tuple[float, float, float]:
+        """The named start pose (x, y, heading); None gives the first (default) start."""
+        if start is None:
+            return next(iter(self.starts.values()))
+        if start not in self.starts:
+            raise MazeError(self.name, f"unknown start {start!r} (choose from {', '.join(self.starts)})")
+        return self.starts[start]
+
+    def sense(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        heading: np.ndarray,
+        angles: tuple[float, ...] = SENSOR_ANGLES,
+        max_range: float = MAX_RANGE,
+    ) -> np.ndarray:
+        """Noise-free range readings (..., n_angles) in m, clipped to ``max_range``.
+
+        x, y (m) and heading (rad) broadcast together; the poses must lie inside the walls.
+        """
+        x, y, heading = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x, y, heading)))
+        out = np.empty((x.size, len(angles)))
+        kernel.sense_many(
+            *(np.ascontiguousarray(v.ravel()) for v in (x, y, heading)),
+            np.asarray(angles, dtype=float),
+            float(max_range),
+            *self.size,
+            self._boxes,
+            out,
+        )
+        return out.reshape(*x.shape, len(angles))
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance (m) from a point to the nearest wall or obstacle (0 inside an obstacle)."""
+        return kernel.clearance(float(x), float(y), *self.size, self._boxes)
+
+    def collides(self, x: float, y: float, radius: float) -> bool:
+        """True where a disc of ``radius`` m centred at (x, y) touches a wall or obstacle."""
+        return self.clearance(x, y) <= radius
+
+
+def _floats(value: object, n: int, where: str, what: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise MazeError(where, f"{what} must be {n} numbers, got {value!r}") from None
+    if len(out) != n or not all(math.isfinite(v) for v in out):
+        raise MazeError(where, f"{what} must be {n} finite numbers, got {value!r}")
+    return out

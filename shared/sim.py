@@ -1,0 +1,173 @@
+"""The simulated robot and its trials (paper §2.1 and §5; SPEC.md).
+
+The trial contract, honoured by the simulated worker, the real-robot worker
+and the tests: a rule set (R, 6), a maze, a start and a seed give a
+:class:`TrialResult`. Each step: sense -> infer θ -> move -> check collision.
+A trial ends at a collision or after ``max_steps`` steps (2000 = 200 s).
+
+:func:`run_trials` runs a batch of rule sets through one compiled kernel
+(``shared.kernel.trials``); each robot has its own loop and arithmetic, so each
+result is bit-identical to running that rule set alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared import kernel
+from shared.fuzzy import FuzzySystem
+from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
+from shared.rules import validate_rule_sets
+
+MAX_STEPS = 2000
+"""Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
+
+
+@dataclass(frozen=True)
+class Robot:
+    """The simulated robot. Speeds in m/s and rad/s, lengths in m, times in s, angles in rad."""
+
+    speed: float = 0.1
+    dt: float = 0.1
+    max_turn_rate: float = 0.5
+    radius: float = 0.1
+    sensor_angles: tuple[float, ...] = SENSOR_ANGLES
+    max_range: float = MAX_RANGE
+    noise_bias: float = 0.0
+    noise_sigma: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "dt", "radius", "max_range"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"robot {name} must be positive, got {getattr(self, name)}")
+        if self.max_turn_rate < 0 or self.noise_sigma < 0:
+            raise ValueError("robot max_turn_rate and noise_sigma must be >= 0")
+        object.__setattr__(self, "sensor_angles", tuple(float(a) for a in self.sensor_angles))
+
+
+@dataclass
+class TrialResult:
+    """What one trial reports.
+
+    distance: D, the largest straight-line distance (m) from the start reached at any step.
+    fitness: the rule set's fitness, D (Pitt1); Mich1's per-rule fitness is activity × D.
+    collided: the trial ended in a collision.
+    steps: steps run (1 step = dt s).
+    activity: (R,) float64, per rule the sum of its firing strength over steps where >= τ.
+    trajectory: (steps, 3) float32, the pose (x m, y m, heading rad) after each step;
+        empty (0, 3) when not recorded.
+    seed: the seed of the trial's sensor noise.
+    """
+
+    distance: float
+    fitness: float
+    collided: bool
+    steps: int
+    activity: np.ndarray
+    trajectory: np.ndarray
+    seed: int = 0
+
+    def summary(self, robot: Robot | None = None) -> str:
+        """One line: D, fitness, survival, steps and active rules."""
+        dt = (robot or Robot()).dt
+        end = "collided" if self.collided else "survived"
+        active = int(np.count_nonzero(self.activity))
+        return (
+            f"D={self.distance:.3f} m fitness={self.fitness:.3f} {end} after "
+            f"{self.steps * dt:.1f} s ({self.steps} steps), {active}/{len(self.activity)} rules active"
+        )
+
+
+def is_adequate(result: TrialResult, maze: Maze, max_steps: int = MAX_STEPS) -> bool:
+    """SPEC.md: no collision in the full trial and D >= 0.4 × the maze's diagonal."""
+    return not result.collided and result.steps >= max_steps and result.distance >= 0.4 * maze.diagonal
+
+
+def run_trial(
+    rules: np.ndarray,
+    maze: Maze,
+    start: str | None = None,
+    seed: int = 0,
+    **kwargs: object,
+) -> TrialResult:
+    """One trial of one rule set (R, 6); keyword arguments as :func:`run_trials`."""
+    return run_trials(np.asarray(rules)[None], maze, start=start, seeds=[seed], **kwargs)[0]
+
+
+def run_trials(
+    rule_sets: np.ndarray,
+    maze: Maze,
+    start: str | None = None,
+    seeds: object = None,
+    *,
+    robot: Robot | None = None,
+    fuzzy: FuzzySystem | None = None,
+    max_steps: int = MAX_STEPS,
+    record_trajectory: bool = True,
+) -> list[TrialResult]:
+    """Trials of rule sets (B, R, 6) in lock-step, one seed (B,) each (default 0)."""
+    robot = robot or Robot()
+    fuzzy = fuzzy or FuzzySystem()
+    rule_sets = validate_rule_sets(rule_sets, n_input_mfs=fuzzy.n_input_mfs, n_output_mfs=fuzzy.n_output_mfs)
+    n_batch, n_rules = rule_sets.shape[:2]
+    seeds = np.zeros(n_batch, dtype=np.int64) if seeds is None else np.asarray(seeds)
+    if seeds.shape != (n_batch,):
+        raise ValueError(f"need one seed per rule set: {n_batch} rule sets, seeds {seeds.shape}")
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    x0, y0, psi0 = maze.start_pose(start)
+    if maze.clearance(x0, y0) <= robot.radius:
+        raise ValueError(
+            f"{maze.name}: start ({x0:g}, {y0:g}) is within the robot radius "
+            f"{robot.radius:g} m of a wall or obstacle"
+        )
+    n_sensors = len(robot.sensor_angles)
+    if robot.noise_sigma > 0 or robot.noise_bias != 0:
+        noise = (
+            np.stack(
+                [
+                    np.random.default_rng(int(s)).normal(0.0, robot.noise_sigma, (max_steps, n_sensors))
+                    for s in seeds
+                ]
+            )
+            + robot.noise_bias
+        )
+    else:
+        noise = np.zeros((n_batch, 0, n_sensors))
+    distance = np.zeros(n_batch)
+    collided = np.zeros(n_batch, dtype=np.bool_)
+    steps = np.zeros(n_batch, dtype=np.int64)
+    activity = np.zeros((n_batch, n_rules))
+    trajectory = np.zeros((n_batch, max_steps if record_trajectory else 0, 3), dtype=np.float32)
+    kernel.trials(
+        rule_sets,
+        np.array([x0, y0, psi0]),
+        noise,
+        np.array([robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range]),
+        np.array(robot.sensor_angles),
+        np.array(fuzzy.input_centres),
+        np.array(fuzzy.output_centres),
+        float(fuzzy.cutoff),
+        int(max_steps),
+        *maze.size,
+        maze._boxes,
+        distance,
+        collided,
+        steps,
+        activity,
+        trajectory,
+    )
+    return [
+        TrialResult(
+            distance=float(distance[b]),
+            fitness=float(distance[b]),
+            collided=bool(collided[b]),
+            steps=int(steps[b]),
+            activity=activity[b].copy(),
+            trajectory=trajectory[b, : steps[b] if record_trajectory else 0].copy(),
+            seed=int(seeds[b]),
+        )
+        for b in range(n_batch)
+    ]

@@ -1,0 +1,59 @@
+"""Slow, obvious second implementations that the tests hold the product against."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def input_mf(d: float, k: int) -> float:
+    """Membership of distance d (m) in input MF k (1-based), straight from SPEC.md."""
+    d = min(max(d, 0.0), 5.0)
+    if k == 1:
+        return max(0.0, 1.0 - d / 2.5)
+    if k == 2:
+        return max(0.0, 1.0 - abs(d - 2.5) / 2.5)
+    return min(1.0, max(0.0, (d - 2.5) / 2.5))
+
+
+def output_mf(theta: float, k: int) -> float:
+    """Membership of θ (rad) in output MF k (1-based): triangles of half-width π/8."""
+    c = -math.pi + (k - 1) * math.pi / 8
+    return max(0.0, 1.0 - abs(theta - c) / (math.pi / 8))
+
+
+def steer(rules: np.ndarray, distances: np.ndarray, cutoff: float = 0.01, grid: int = 40001) -> float:
+    """Per-rule loop, min implication, max aggregation, centroid on a fine grid."""
+    thetas = np.linspace(-math.pi, math.pi, grid)
+    aggregate = np.zeros(grid)
+    for rule in rules:
+        w = 1.0
+        for s in range(5):
+            w *= input_mf(float(distances[s]), int(rule[s]))
+        if w < cutoff:
+            continue
+        mf = np.array([output_mf(t, int(rule[5])) for t in thetas])
+        aggregate = np.maximum(aggregate, np.minimum(w, mf))
+    area = np.trapezoid(aggregate, thetas)
+    return 0.0 if area == 0 else float(np.trapezoid(aggregate * thetas, thetas) / area)
+
+
+def ray_distance(maze, x: float, y: float, direction: float) -> float:
+    """Nearest intersection of the ray with every edge segment of the walls and boxes."""
+    w, h = maze.size
+    boxes = [(0.0, 0.0, w, h), *maze.obstacles]
+    dx, dy = math.cos(direction), math.sin(direction)
+    best = math.inf
+    for x0, y0, x1, y1 in boxes:
+        corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+        for (ax, ay), (bx, by) in zip(corners, corners[1:] + corners[:1]):
+            ex, ey = bx - ax, by - ay
+            denom = dx * ey - dy * ex
+            if abs(denom) < 1e-15:
+                continue
+            t = ((ax - x) * ey - (ay - y) * ex) / denom
+            u = ((ax - x) * dy - (ay - y) * dx) / denom
+            if t >= 0 and -1e-12 <= u <= 1 + 1e-12:
+                best = min(best, t)
+    return best

@@ -1,0 +1,117 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from shared.maze import Maze, MazeError
+from tests import reference
+
+
+def free_poses(maze: Maze, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    poses = []
+    while len(poses) < n:
+        x, y = rng.uniform(0, maze.size[0]), rng.uniform(0, maze.size[1])
+        if maze.clearance(x, y) > 0.01:
+            poses.append((x, y, rng.uniform(-math.pi, math.pi)))
+    return np.array(poses)
+
+
+@pytest.mark.parametrize("name", ["corridor", "warehouse"])
+def test_ray_casting_matches_segment_intersection(name):
+    maze = Maze.builtin(name)
+    poses = free_poses(maze, 300, seed=len(name))
+    got = maze.sense(poses[:, 0], poses[:, 1], poses[:, 2], max_range=math.inf)
+    assert got.shape == (300, 5)
+    angles = (0.0, math.pi / 4, math.pi / 2, -math.pi / 4, -math.pi / 2)
+    for (x, y, psi), row in zip(poses, got):
+        expected = [reference.ray_distance(maze, x, y, psi + a) for a in angles]
+        np.testing.assert_allclose(row, expected, rtol=1e-9, atol=1e-9)
+
+
+def test_sense_clips_to_max_range_and_sensor_order():
+    maze = Maze(size=(20.0, 20.0), starts={"c": (10.0, 10.0, 0.0)}, obstacles=[(10.0, 11.0, 12.0, 12.0)])
+    d = maze.sense(10.0, 10.0, 0.0)
+    # front: wall 10 m ahead, clipped to 5; 45 left: the box's corner; 90 left: the box 1 m above
+    np.testing.assert_allclose(d, [5.0, math.sqrt(2), 1.0, 5.0, 5.0])
+    assert maze.sense(10.0, 10.0, math.pi / 2)[0] == pytest.approx(1.0)
+
+
+def test_collision_at_exact_contact_distance():
+    maze = Maze(size=(4.0, 4.0), obstacles=[(2.0, 1.0, 3.0, 3.0)], starts={"s": (1.0, 1.0, 0.0)})
+    assert maze.clearance(1.875, 2.0) == 0.125
+    assert maze.collides(1.875, 2.0, 0.125)  # touching counts as collision
+    assert not maze.collides(1.875, 2.0, 0.125 - 1e-9)
+    assert maze.collides(0.125, 0.5, 0.125)  # against a wall
+    assert not maze.collides(0.125 + 1e-9, 0.5, 0.125)
+    corner = 3.0 + 0.1 / math.sqrt(2)
+    assert maze.clearance(corner, corner) == pytest.approx(0.1)
+
+
+def test_builtin_mazes_follow_the_paper():
+    corridor = Maze.builtin("corridor")
+    assert corridor.size == (4.0, 4.0)
+    warehouse = Maze.builtin("warehouse")
+    assert warehouse.size == (10.0, 10.0)
+    assert list(warehouse.starts) == ["open", "closed"]
+    ox, oy, _ = warehouse.start_pose("open")
+    cx, cy, _ = warehouse.start_pose("closed")
+    assert ox < 5 and oy > 5 and cx > 5 and cy > 5  # top left and top right
+    # the closed-in start sees obstacles close by in every direction; the open one does not
+    assert warehouse.sense(*warehouse.start_pose("closed")).max() < 2.5
+    assert warehouse.sense(*warehouse.start_pose("open")).max() == 5.0
+
+
+def test_maze_file_round_trip(tmp_path):
+    maze = Maze.builtin("warehouse")
+    path = tmp_path / "w.json"
+    path.write_text(json.dumps(maze.to_dict()))
+    assert Maze.load(path) == maze
+    assert Maze.resolve(str(path)) == maze
+
+
+def write(tmp_path, doc) -> str:
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc) if not isinstance(doc, str) else doc)
+    return str(path)
+
+
+GOOD = {"size": [4, 4], "obstacles": [[1, 1, 2, 2]], "starts": {"s": [0.5, 0.5, 0]}}
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"obstacles": [[3, 3, 5, 4]]}, r"obstacle 0 \[3.0, 3.0, 5.0, 4.0\] lies outside the 4 x 4 m walls"),
+        ({"obstacles": [[1, 1, 1, 2]]}, "obstacle 0 .* has zero or negative size"),
+        ({"obstacles": [[1, 1, 2, 2], [1.5, 1.5, 3, 3]]}, "obstacles 0 and 1 overlap"),
+        ({"starts": {"s": [1.5, 1.5, 0]}}, "start 's' .* lies inside obstacle 0"),
+        ({"starts": {"s": [5, 1, 0]}}, "start 's' .* lies outside the walls"),
+        ({"starts": {}}, "needs at least one named start"),
+        ({"starts": {"s": [1, "x", 0]}}, "start 's' must be 3 numbers"),
+        ({"size": [4, -1]}, "size must be positive"),
+        ({"colour": "red"}, "unknown field 'colour'"),
+    ],
+)
+def test_bad_maze_files_give_one_line_errors(tmp_path, change, message):
+    with pytest.raises(MazeError, match=message) as err:
+        Maze.load(write(tmp_path, {**GOOD, **change}))
+    assert "\n" not in str(err.value)
+    assert "m.json" in str(err.value)
+
+
+def test_missing_field_and_bad_json(tmp_path):
+    with pytest.raises(MazeError, match="missing field 'starts'"):
+        Maze.load(write(tmp_path, {"size": [4, 4]}))
+    with pytest.raises(MazeError, match="not valid JSON"):
+        Maze.load(write(tmp_path, "{nope"))
+    with pytest.raises(MazeError, match="no such maze file"):
+        Maze.load(tmp_path / "absent.json")
+    with pytest.raises(MazeError, match="unknown start 'nowhere'"):
+        Maze.builtin("warehouse").start_pose("nowhere")
+
+
+def test_touching_obstacles_are_allowed():
+    maze = Maze(size=(4, 4), obstacles=[(1, 1, 2, 2), (2, 1, 3, 2)], starts={"s": (0.5, 0.5, 0)})
+    assert len(maze.obstacles) == 2
