@@ -1,0 +1,151 @@
+"""A run's configuration: TOML sections -> validated dataclasses, and back to plain data.
+
+Sections (every key optional; SPEC.md's values are the defaults; see docs/config.md):
+``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness;
+``[pitt1]`` / ``[mich1]`` the engine parameters; ``[robot]`` the simulated robot;
+``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from coordinator.mich1 import Mich1, Mich1Config
+from coordinator.operators import check_positive
+from coordinator.pitt1 import Pitt1, Pitt1Config
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.sim import MAX_STEPS, Robot
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+ENGINES = {"pitt1": (Pitt1, Pitt1Config), "mich1": (Mich1, Mich1Config)}
+DEFAULT_GENERATIONS = {"pitt1": 50, "mich1": 200}
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """[run]: what to evolve where, and when to stop."""
+
+    algorithm: str = "pitt1"
+    maze: str = "corridor"
+    start: str | None = None
+    generations: int | None = None
+    seed: int = 0
+    until_adequate: bool = False
+    target_fitness: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ENGINES:
+            raise ValueError(f"run.algorithm must be one of {', '.join(ENGINES)}, got {self.algorithm!r}")
+        if self.generations is None:
+            object.__setattr__(self, "generations", DEFAULT_GENERATIONS[self.algorithm])
+        check_positive("run.generations", self.generations)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"run.seed must be a non-negative integer, got {self.seed!r}")
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """[trial]: max_steps per trial (steps of robot.dt s; 2000 = 200 s)."""
+
+    max_steps: int = MAX_STEPS
+
+    def __post_init__(self) -> None:
+        check_positive("trial.max_steps", self.max_steps)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run needs, resolved: the maze is carried whole, not by name."""
+
+    run: RunSettings = field(default_factory=RunSettings)
+    engine: Pitt1Config | Mich1Config = field(default_factory=Pitt1Config)
+    robot: Robot = field(default_factory=Robot)
+    fuzzy: FuzzySystem = field(default_factory=FuzzySystem)
+    trial: TrialSettings = field(default_factory=TrialSettings)
+    maze: Maze = field(default_factory=lambda: Maze.builtin("corridor"))
+
+    def make_engine(self) -> Pitt1 | Mich1:
+        engine_cls, _ = ENGINES[self.run.algorithm]
+        return engine_cls(self.engine, seed=self.run.seed)
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON/TOML-able) that :func:`from_dict` reads back to an equal config."""
+        return {
+            "run": asdict(self.run),
+            self.run.algorithm: asdict(self.engine),
+            "robot": asdict(self.robot),
+            "fuzzy": asdict(self.fuzzy),
+            "trial": asdict(self.trial),
+            "maze": self.maze.to_dict(),
+        }
+
+
+def _section(cls: type, doc: dict, name: str):
+    values = doc.get(name, {})
+    if not isinstance(values, dict):
+        raise ValueError(f"[{name}] must be a table of keys")
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in values:
+        if key not in known:
+            raise ValueError(f"unknown key {name}.{key} (known: {', '.join(sorted(known))})")
+    try:
+        return cls(**values)
+    except TypeError as exc:
+        raise ValueError(f"[{name}]: {exc}") from None
+
+
+def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
+    """Validate a config document (the TOML structure); ``overrides`` replace [run] keys."""
+    known_sections = {"run", "pitt1", "mich1", "robot", "fuzzy", "trial", "maze"}
+    for key in doc:
+        if key not in known_sections:
+            raise ValueError(f"unknown section [{key}] (known: {', '.join(sorted(known_sections))})")
+    run_doc = {**doc.get("run", {}), **{k: v for k, v in (overrides or {}).items() if v is not None}}
+    run = _section(RunSettings, {"run": run_doc}, "run")
+    _, engine_config = ENGINES[run.algorithm]
+    if isinstance(doc.get("maze"), dict):
+        maze = Maze.from_dict(doc["maze"], where="config maze")
+    else:
+        maze = Maze.resolve(run.maze)
+    maze.start_pose(run.start)
+    config = RunConfig(
+        run=run,
+        engine=_section(engine_config, doc, run.algorithm),
+        robot=_section(Robot, doc, "robot"),
+        fuzzy=_section(FuzzySystem, doc, "fuzzy"),
+        trial=_section(TrialSettings, doc, "trial"),
+        maze=maze,
+    )
+    fuzzy, engine = config.fuzzy, config.engine
+    if (engine.n_input_mfs, engine.n_output_mfs) != (fuzzy.n_input_mfs, fuzzy.n_output_mfs):
+        raise ValueError(
+            f"{run.algorithm}.n_input_mfs/n_output_mfs ({engine.n_input_mfs}/{engine.n_output_mfs}) "
+            f"must match the fuzzy MF counts ({fuzzy.n_input_mfs}/{fuzzy.n_output_mfs})"
+        )
+    return config
+
+
+def load(path: str | Path | None, overrides: dict | None = None) -> RunConfig:
+    """Read a TOML config file (None: all defaults) and apply [run] overrides."""
+    doc: dict = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            doc = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{path}: no such config file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        try:
+            return from_dict(doc, overrides)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+    return from_dict(doc, overrides)

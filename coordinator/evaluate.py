@@ -1,0 +1,56 @@
+"""Evaluators: how a generation's candidates become TrialResults.
+
+An evaluator takes rule sets (B, R, 6) and their seeds (B,) and returns B
+TrialResults in the same order. :class:`InProcessEvaluator` runs them through
+the batched ``run_trials`` inside the coordinator (the no-network mode); the
+zenoh evaluator (``coordinator.dispatch``) sends them to workers. Both honour
+the same trial contract, fixed per run by a :class:`TrialSpec`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.sim import Robot, TrialResult, run_trials
+
+
+class Interrupted(Exception):
+    """The evaluation was abandoned because the run was asked to stop."""
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """The fixed part of every trial of a run: where, from where, with what robot and FLS."""
+
+    maze: Maze
+    start: str | None
+    robot: Robot
+    fuzzy: FuzzySystem
+    max_steps: int
+
+
+class Evaluator(Protocol):
+    def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]: ...
+
+    def close(self) -> None: ...
+
+
+class InProcessEvaluator:
+    """Evaluate in this process through the batched, compiled ``run_trials``."""
+
+    def __init__(self, spec: TrialSpec) -> None:
+        self.spec = spec
+
+    def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
+        s = self.spec
+        return run_trials(
+            rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy, max_steps=s.max_steps
+        )
+
+    def close(self) -> None:
+        pass

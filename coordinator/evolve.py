@@ -1,0 +1,138 @@
+"""The generation loop: ask -> evaluate -> tell -> record, checkpointed after every generation.
+
+A run started afresh and a run resumed from its checkpoint take the same path
+through here, so a resumed run is identical, generation for generation, to one
+that was never stopped (SPEC.md, Determinism): the engine's state carries its
+random generator and trial seeds depend only on (run seed, generation, index).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator import config as run_config
+from coordinator.config import ENGINES, RunConfig
+from coordinator.evaluate import Evaluator, TrialSpec
+from coordinator.operators import trial_seeds
+from coordinator.rundir import RunDirectory
+from shared.sim import TrialResult, is_adequate
+
+
+@dataclass
+class StopFlag:
+    """Set by a signal handler; checked between generations (and by evaluators while waiting)."""
+
+    signal: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signal is not None
+
+
+@dataclass
+class Outcome:
+    """How a call to :func:`evolve` ended: ``reason`` is one of generations, adequate, target, stopped."""
+
+    reason: str
+    generation: int
+    best_fitness: float
+
+
+def trial_spec(config: RunConfig) -> TrialSpec:
+    return TrialSpec(config.maze, config.run.start, config.robot, config.fuzzy, config.trial.max_steps)
+
+
+def generation_record(
+    generation: int,
+    evaluations: int,
+    results: list[TrialResult],
+    adequate: bool,
+    wall_time: float,
+    elapsed: float,
+) -> dict:
+    """One line of generations.jsonl. Fitness is D in m; times in s."""
+    fitness = [r.fitness for r in results]
+    best = int(np.argmax(fitness))
+    return {
+        "generation": generation,
+        "evaluations": evaluations,
+        "evaluations_in_generation": len(results),
+        "best": max(fitness),
+        "mean": statistics.fmean(fitness),
+        "median": statistics.median(fitness),
+        "worst": min(fitness),
+        "best_distance": results[best].distance,
+        "best_steps": results[best].steps,
+        "collided": sum(r.collided for r in results),
+        "adequate": adequate,
+        "wall_time": wall_time,
+        "elapsed": elapsed,
+    }
+
+
+def open_run(run_dir: RunDirectory, config: RunConfig | None, generations: int | None = None):
+    """A fresh engine for a new run (``config`` given), or the engine and totals from the checkpoint.
+
+    Returns (config, engine, totals) with totals {evaluations, best_fitness, elapsed}.
+    """
+    if config is not None:
+        run_dir.create(config.to_dict())
+        return config, config.make_engine(), {"evaluations": 0, "best_fitness": -1.0, "elapsed": 0.0}
+    config = run_config.from_dict(run_dir.config(), {"generations": generations})
+    state = run_dir.read_checkpoint()
+    if state is None:
+        return config, config.make_engine(), {"evaluations": 0, "best_fitness": -1.0, "elapsed": 0.0}
+    engine_cls, _ = ENGINES[config.run.algorithm]
+    engine = engine_cls.from_state(state["engine"])
+    run_dir.keep_records_before(engine.generation)
+    return config, engine, state["totals"]
+
+
+def evolve(
+    run_dir: RunDirectory,
+    config: RunConfig,
+    engine,
+    totals: dict,
+    evaluator: Evaluator,
+    stop: StopFlag | None = None,
+    on_generation: Callable[[dict], None] | None = None,
+) -> Outcome:
+    """Run generations until a stop condition; every finished generation is recorded and checkpointed."""
+    stop = stop or StopFlag()
+    settings = config.run
+    while engine.generation < settings.generations:
+        if stop.requested:
+            return Outcome("stopped", engine.generation, totals["best_fitness"])
+        generation = engine.generation
+        candidates = engine.ask()
+        seeds = trial_seeds(settings.seed, generation, len(candidates))
+        started = time.perf_counter()
+        results = evaluator.evaluate(candidates, seeds)
+        engine.tell(results)
+        wall_time = time.perf_counter() - started
+        totals["evaluations"] += len(results)
+        totals["elapsed"] += wall_time
+        adequate = [is_adequate(r, config.maze, config.trial.max_steps) for r in results]
+        record = generation_record(
+            generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"]
+        )
+        best = int(np.argmax([r.fitness for r in results]))
+        meta = {"generation": generation, "algorithm": settings.algorithm, "maze": config.maze.name}
+        run_dir.save_rule_set(f"generations/{generation:04d}", candidates[best], results[best], **meta)
+        if results[best].fitness > totals["best_fitness"]:
+            totals["best_fitness"] = results[best].fitness
+            run_dir.save_rule_set("best", candidates[best], results[best], **meta)
+        run_dir.append_record(record)
+        run_dir.write_checkpoint({"engine": engine.state(), "totals": totals})
+        if on_generation:
+            on_generation(record)
+        if settings.until_adequate and any(adequate):
+            return Outcome("adequate", engine.generation, totals["best_fitness"])
+        if settings.target_fitness is not None and record["best"] >= settings.target_fitness:
+            return Outcome("target", engine.generation, totals["best_fitness"])
+    return Outcome("generations", engine.generation, totals["best_fitness"])

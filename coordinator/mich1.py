@@ -1,0 +1,124 @@
+"""Mich1: the Michigan-style fuzzy classifier system of the paper (§4, Table 3).
+
+The rules of one rule set are the population. Each generation the whole rule
+set gets one trial; rule r's fitness is its activity A_r (summed firing
+strength at or above τ) times the trial's distance D. The ``parents`` fittest
+rules are kept (elitism; re-evaluated next generation) and the rest are
+replaced by offspring of two roulette-wheel parent rules: with probability
+``crossover`` the inputs before a random boundary between input fields come
+from A and the rest from B, and the output from A or B with equal
+probability; else a copy of A; then two-point mutation at ``mutation``.
+
+Ask/tell: ``ask()`` gives the single rule set as (1, rules, 6); ``tell`` takes
+its one TrialResult in a list.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from coordinator.operators import (
+    check_positive,
+    check_probability,
+    mutate,
+    rng_from_state,
+    rng_state,
+    roulette,
+)
+from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
+from shared.sim import TrialResult
+
+
+@dataclass(frozen=True)
+class Mich1Config:
+    """Table 3. rules: the population (rules in the one rule set); parents: rules kept."""
+
+    rules: int = 200
+    parents: int = 50
+    crossover: float = 0.9
+    mutation: float = 0.01
+    n_input_mfs: int = N_INPUT_MFS
+    n_output_mfs: int = N_OUTPUT_MFS
+
+    def __post_init__(self) -> None:
+        check_positive("mich1.rules", self.rules)
+        check_positive("mich1.parents", self.parents)
+        check_probability("mich1.crossover", self.crossover)
+        check_probability("mich1.mutation", self.mutation)
+        if self.parents >= self.rules:
+            raise ValueError(f"mich1.parents ({self.parents}) must be fewer than mich1.rules ({self.rules})")
+
+
+def crossover(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: float) -> np.ndarray:
+    """Children (n, 6) of parent rules a, b (n, 6).
+
+    With probability ``rate``: the inputs before a cut at a boundary between
+    input fields (1..4) from a, the other inputs from b, and the output from a
+    or b with equal probability; else a copy of a.
+    """
+    n = len(a)
+    cross = rng.random(n) < rate
+    cut = rng.integers(1, N_SENSORS, n)
+    output_from_a = rng.random(n) < 0.5
+    fields = np.arange(N_SENSORS + 1)[None, :]
+    take_a = np.where(fields < N_SENSORS, fields < cut[:, None], output_from_a[:, None])
+    return np.where(take_a | ~cross[:, None], a, b)
+
+
+class Mich1:
+    """The Mich1 engine: seeded, pure, no I/O."""
+
+    name = "mich1"
+
+    def __init__(self, config: Mich1Config | None = None, seed: int = 0) -> None:
+        self.config = config or Mich1Config()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.generation = 0
+        c = self.config
+        self.rule_set = random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs)
+
+    def ask(self) -> np.ndarray:
+        """The single candidate of this generation: int64 (1, rules, 6)."""
+        return self.rule_set[None].copy()
+
+    @staticmethod
+    def rule_fitness(result: TrialResult) -> np.ndarray:
+        """Per-rule fitness (rules,): activity × D."""
+        return result.activity * result.distance
+
+    def tell(self, results: list[TrialResult]) -> None:
+        """Take the rule set's one trial result and breed the next rule set."""
+        c = self.config
+        if len(results) != 1:
+            raise ValueError(f"mich1 expects 1 result, got {len(results)}")
+        fitness = self.rule_fitness(results[0])
+        order = np.argsort(-fitness, kind="stable")[: c.parents]
+        parents, parent_fitness = self.rule_set[order], fitness[order]
+        n_children = c.rules - c.parents
+        picks = roulette(self.rng, parent_fitness, (n_children, 2))
+        children = crossover(self.rng, parents[picks[:, 0]], parents[picks[:, 1]], c.crossover)
+        children = mutate(self.rng, children, c.mutation, c.n_input_mfs, c.n_output_mfs)
+        self.rule_set = np.concatenate([parents, children])
+        self.generation += 1
+
+    def state(self) -> dict:
+        """Everything needed to resume, as plain msgpack-able data."""
+        return {
+            "algorithm": self.name,
+            "config": asdict(self.config),
+            "seed": self.seed,
+            "generation": self.generation,
+            "rng": rng_state(self.rng),
+            "rule_set": self.rule_set.tolist(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> Mich1:
+        engine = cls(Mich1Config(**state["config"]), seed=state["seed"])
+        engine.generation = state["generation"]
+        engine.rng = rng_from_state(state["rng"])
+        engine.rule_set = np.array(state["rule_set"], dtype=np.int64)
+        return engine

@@ -1,0 +1,76 @@
+"""Genetic operators both engines share (paper Tables 2 and 3), and engine-state helpers.
+
+All functions are pure over numpy arrays and draw only from the Generator
+they are given, in a fixed order, so a seeded engine is reproducible.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from shared.rules import N_SENSORS
+
+
+def roulette(rng: np.random.Generator, fitness: np.ndarray, size: tuple[int, ...]) -> np.ndarray:
+    """Indices drawn with probability ∝ fitness (>= 0); all-zero fitness picks uniformly."""
+    fitness = np.asarray(fitness, dtype=float)
+    total = fitness.sum()
+    p = fitness / total if total > 0 else None
+    return rng.choice(len(fitness), size=size, p=p)
+
+
+def mutate(
+    rng: np.random.Generator, rules: np.ndarray, rate: float, n_input_mfs: int, n_output_mfs: int
+) -> np.ndarray:
+    """Two-point mutation of rules (..., 6), each point with probability ``rate`` per rule.
+
+    Point 1: one randomly chosen input field gets a different random input MF id.
+    Point 2: the output field gets a different random output MF id.
+    """
+    out = rules.copy()
+    lead = rules.shape[:-1]
+    hit_input = rng.random(lead) < rate
+    field = rng.integers(0, N_SENSORS, lead)
+    shift_input = rng.integers(1, n_input_mfs, lead)
+    hit_output = rng.random(lead) < rate
+    shift_output = rng.integers(1, n_output_mfs, lead)
+    old = np.take_along_axis(out, field[..., None], axis=-1)[..., 0]
+    new = (old - 1 + shift_input) % n_input_mfs + 1
+    np.put_along_axis(out, field[..., None], np.where(hit_input, new, old)[..., None], axis=-1)
+    new_out = (out[..., N_SENSORS] - 1 + shift_output) % n_output_mfs + 1
+    out[..., N_SENSORS] = np.where(hit_output, new_out, out[..., N_SENSORS])
+    return out
+
+
+def check_probability(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{name} is a probability and must lie in [0, 1], got {value}")
+
+
+def check_positive(name: str, value: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def rng_state(rng: np.random.Generator) -> str:
+    """The Generator's full state as a JSON string (its integers exceed msgpack's 64 bits)."""
+    return json.dumps(rng.bit_generator.state)
+
+
+def rng_from_state(state: str) -> np.random.Generator:
+    bit_generator = np.random.PCG64()
+    bit_generator.state = json.loads(state)
+    return np.random.Generator(bit_generator)
+
+
+def trial_seeds(run_seed: int, generation: int, n: int) -> np.ndarray:
+    """Per-candidate trial seeds (n,) uint32 from the run's seed, the generation and the index.
+
+    Independent of which worker runs a trial, so results never depend on dispatch.
+    """
+    return np.array(
+        [np.random.SeedSequence([run_seed, generation, i]).generate_state(1)[0] for i in range(n)],
+        dtype=np.int64,
+    )

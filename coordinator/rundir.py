@@ -1,0 +1,136 @@
+"""A run directory on disk: what a run records, and the checkpoint it resumes from.
+
+Layout::
+
+    config.json          the full resolved configuration (maze included)
+    generations.jsonl    one JSON record per generation
+    best.json            the best rule set ever found, with its trial's summary
+    best_trajectory.npy  its trajectory, float32 (steps, 3): x m, y m, heading rad
+    generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
+    checkpoint.msgpack   engine and run state after the last finished generation
+
+Every file is written to a temporary name, fsynced and renamed, so a crash
+leaves either the old or the new version, never a torn one.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+import msgpack
+import numpy as np
+
+from shared.rules import FIELDS
+from shared.sim import TrialResult
+
+CHECKPOINT_VERSION = 1
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a fsynced temporary file and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def trial_summary(result: TrialResult) -> dict:
+    """A TrialResult's scalar fields and activity as JSON-able data."""
+    return {
+        "distance": result.distance,
+        "fitness": result.fitness,
+        "collided": result.collided,
+        "steps": result.steps,
+        "seed": result.seed,
+        "activity": result.activity.tolist(),
+    }
+
+
+class RunDirectory:
+    """The files of one run (see the module docstring)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.path / "checkpoint.msgpack"
+
+    @property
+    def generations_path(self) -> Path:
+        return self.path / "generations.jsonl"
+
+    def create(self, config: dict) -> None:
+        """Start a new run here; refuses a directory that already holds a run."""
+        if (self.path / "config.json").exists():
+            raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
+        (self.path / "generations").mkdir(parents=True, exist_ok=True)
+        atomic_write(self.path / "config.json", (json.dumps(config, indent=1) + "\n").encode())
+        self.generations_path.write_text("")
+
+    def config(self) -> dict:
+        try:
+            return json.loads((self.path / "config.json").read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{self.path}: not a run directory (no config.json)") from None
+
+    def records(self) -> list[dict]:
+        """The generation records written so far."""
+        if not self.generations_path.exists():
+            return []
+        return [json.loads(line) for line in self.generations_path.read_text().splitlines() if line]
+
+    def append_record(self, record: dict) -> None:
+        with open(self.generations_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def keep_records_before(self, generation: int) -> None:
+        """Drop records of generations >= ``generation`` (written after the last checkpoint)."""
+        kept = [r for r in self.records() if r["generation"] < generation]
+        atomic_write(self.generations_path, "".join(json.dumps(r) + "\n" for r in kept).encode())
+
+    def save_rule_set(self, stem: str, rules: np.ndarray, result: TrialResult, **meta: object) -> None:
+        """``stem``.json (rules + trial summary) and its trajectory as a .npy beside it."""
+        doc = {
+            "fields": list(FIELDS),
+            "rules": np.asarray(rules).tolist(),
+            **meta,
+            "trial": trial_summary(result),
+        }
+        atomic_write(self.path / f"{stem}.json", (json.dumps(doc) + "\n").encode())
+        trajectory_name = "best_trajectory.npy" if stem == "best" else f"{stem}.npy"
+        atomic_write(self.path / trajectory_name, _npy_bytes(result.trajectory))
+
+    def write_checkpoint(self, state: dict) -> None:
+        atomic_write(
+            self.checkpoint_path, msgpack.packb({"version": CHECKPOINT_VERSION, **state}, use_bin_type=True)
+        )
+
+    def read_checkpoint(self) -> dict | None:
+        """The last checkpoint, or None before the first generation finished."""
+        if not self.checkpoint_path.exists():
+            return None
+        state = msgpack.unpackb(self.checkpoint_path.read_bytes(), raw=False, strict_map_key=False)
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(
+                f"{self.checkpoint_path}: checkpoint version {state.get('version')} not supported"
+            )
+        return state

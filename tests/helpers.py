@@ -1,0 +1,49 @@
+"""Running the real ``animat`` command in subprocesses."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+FITNESS_COLUMNS = (
+    "generation",
+    "evaluations",
+    "best",
+    "mean",
+    "median",
+    "worst",
+    "best_distance",
+    "collided",
+)
+
+
+def animat(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
+    proc = subprocess.run(
+        [sys.executable, "-m", "coordinator.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    if check:
+        assert proc.returncode == 0, f"animat {' '.join(map(str, args))} failed:\n{proc.stderr}"
+    return proc
+
+
+def spawn(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "coordinator.cli", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **kwargs.pop("env", {})},
+        **kwargs,
+    )
+
+
+def fitness_columns(run_dir: str | Path) -> list[tuple]:
+    """The generations.jsonl columns that must be identical between equivalent runs."""
+    lines = (Path(run_dir) / "generations.jsonl").read_text().splitlines()
+    return [tuple(json.loads(line)[k] for k in FITNESS_COLUMNS) for line in lines]

@@ -1,0 +1,261 @@
+import json
+import re
+import signal
+
+import numpy as np
+import pytest
+
+from coordinator.config import RunConfig, RunSettings, from_dict
+from coordinator.evaluate import InProcessEvaluator
+from coordinator.evolve import evolve, open_run, trial_spec
+from coordinator.rundir import RunDirectory
+from tests.helpers import animat, fitness_columns, spawn
+
+
+def test_run_directory_holds_config_records_best_and_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    proc = animat(
+        "evolve",
+        "--algorithm",
+        "pitt1",
+        "--maze",
+        "corridor",
+        "--generations",
+        4,
+        "--seed",
+        1,
+        "--out",
+        out,
+        "--in-process",
+    )
+    assert "best fitness" in proc.stdout
+    config = json.loads((out / "config.json").read_text())
+    assert config["run"]["algorithm"] == "pitt1" and config["pitt1"]["population"] == 40
+    assert config["maze"]["size"] == [4.0, 4.0] and config["robot"]["speed"] == 0.1
+    records = [json.loads(line) for line in (out / "generations.jsonl").read_text().splitlines()]
+    assert [r["generation"] for r in records] == [0, 1, 2, 3]
+    assert [r["evaluations"] for r in records] == [40, 80, 120, 160]
+    for r in records:
+        assert r["worst"] <= r["median"] <= r["best"] and r["worst"] <= r["mean"] <= r["best"]
+        assert 0 <= r["collided"] <= 40 and r["wall_time"] > 0
+    best = json.loads((out / "best.json").read_text())
+    assert best["trial"]["fitness"] == max(r["best"] for r in records)
+    trajectory = np.load(out / "best_trajectory.npy")
+    assert trajectory.dtype == np.float32 and trajectory.shape == (best["trial"]["steps"], 3)
+    assert len(best["rules"]) == 50
+    for g in range(4):
+        gen = json.loads((out / "generations" / f"{g:04d}.json").read_text())
+        assert gen["trial"]["fitness"] == records[g]["best"]
+        assert np.load(out / "generations" / f"{g:04d}.npy").shape == (gen["trial"]["steps"], 3)
+    assert RunDirectory(out).read_checkpoint()["engine"]["generation"] == 4
+
+
+def test_same_seed_same_generations_and_json_output(tmp_path):
+    a = animat(
+        "evolve",
+        "--algorithm",
+        "mich1",
+        "--generations",
+        6,
+        "--seed",
+        3,
+        "--out",
+        tmp_path / "a",
+        "--in-process",
+        "--json",
+    )
+    animat(
+        "evolve",
+        "--algorithm",
+        "mich1",
+        "--generations",
+        6,
+        "--seed",
+        3,
+        "--out",
+        tmp_path / "b",
+        "--in-process",
+        "--quiet",
+    )
+    assert fitness_columns(tmp_path / "a") == fitness_columns(tmp_path / "b")
+    printed = [json.loads(line) for line in a.stdout.splitlines()]
+    assert [r["generation"] for r in printed] == list(range(6))
+    other = animat(
+        "evolve",
+        "--algorithm",
+        "mich1",
+        "--generations",
+        6,
+        "--seed",
+        4,
+        "--out",
+        tmp_path / "c",
+        "--in-process",
+        "--quiet",
+    )
+    assert other.returncode == 0 and fitness_columns(tmp_path / "c") != fitness_columns(tmp_path / "a")
+
+
+def wait_for_records(proc, n):
+    for _ in range(n):
+        line = proc.stdout.readline()
+        assert line, proc.stderr.read()
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -9)])
+def test_stopped_run_resumes_identically(tmp_path, sig, code):
+    args = [
+        "evolve",
+        "--algorithm",
+        "pitt1",
+        "--maze",
+        "warehouse",
+        "--start",
+        "closed",
+        "--seed",
+        5,
+        "--in-process",
+    ]
+    animat(*args, "--generations", 12, "--out", tmp_path / "whole", "--quiet")
+    proc = spawn(*args, "--generations", 12, "--out", tmp_path / "cut", "--json")
+    wait_for_records(proc, 3)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    if sig != signal.SIGKILL:
+        assert f"resume with: animat evolve --resume {tmp_path / 'cut'}" in err
+    done = len(fitness_columns(tmp_path / "cut"))
+    assert 3 <= done < 12, "the signal should land mid-run"
+    animat("evolve", "--resume", tmp_path / "cut", "--in-process", "--quiet")
+    assert fitness_columns(tmp_path / "cut") == fitness_columns(tmp_path / "whole")
+
+
+def test_resume_drops_records_written_after_the_last_checkpoint(tmp_path):
+    config = from_dict({"run": {"generations": 3, "seed": 2}})
+    run_dir = RunDirectory(tmp_path / "run")
+    config, engine, totals = open_run(run_dir, config)
+    evaluator = InProcessEvaluator(trial_spec(config))
+    evolve(run_dir, config, engine, totals, evaluator)
+    reference = fitness_columns(run_dir.path)
+    checkpoint = run_dir.checkpoint_path.read_bytes()
+    config5 = from_dict(run_dir.config(), {"generations": 5})
+    _, engine, totals = open_run(run_dir, None, generations=5)
+    evolve(run_dir, config5, engine, totals, evaluator)
+    run_dir.checkpoint_path.write_bytes(checkpoint)  # as if killed after writing records 3, 4
+    config, engine, totals = open_run(run_dir, None, generations=5)
+    assert len(fitness_columns(run_dir.path)) == 3
+    evolve(run_dir, config, engine, totals, evaluator)
+    whole = RunDirectory(tmp_path / "whole")
+    c5 = RunConfig(run=RunSettings(generations=5, seed=2))
+    _, e5, t5 = open_run(whole, c5)
+    evolve(whole, c5, e5, t5, evaluator)
+    assert fitness_columns(run_dir.path) == fitness_columns(whole.path)
+    assert fitness_columns(run_dir.path)[:3] == reference
+
+
+def test_until_adequate_and_target_fitness_stop_early(tmp_path):
+    proc = animat(
+        "evolve",
+        "--generations",
+        30,
+        "--seed",
+        2,
+        "--until-adequate",
+        "--out",
+        tmp_path / "a",
+        "--in-process",
+        "--quiet",
+    )
+    assert "(adequate rule set)" in proc.stdout
+    records = [json.loads(line) for line in (tmp_path / "a" / "generations.jsonl").read_text().splitlines()]
+    assert records[-1]["adequate"] and not any(r["adequate"] for r in records[:-1])
+    proc = animat(
+        "evolve",
+        "--generations",
+        30,
+        "--seed",
+        2,
+        "--target-fitness",
+        3.0,
+        "--out",
+        tmp_path / "t",
+        "--in-process",
+        "--quiet",
+    )
+    records = [json.loads(line) for line in (tmp_path / "t" / "generations.jsonl").read_text().splitlines()]
+    assert records[-1]["best"] >= 3.0 and all(r["best"] < 3.0 for r in records[:-1])
+
+
+@pytest.mark.slow
+def test_pitt1_learns_the_corridor_within_20_generations():
+    found = []
+    for seed in range(6):
+        config = from_dict({"run": {"generations": 20, "seed": seed}})
+        engine = config.make_engine()
+        evaluator = InProcessEvaluator(trial_spec(config))
+        found.append(_first_adequate(config, engine, evaluator))
+    assert sum(g is not None for g in found) >= 5, found
+    assert sum(g is not None and g > 0 for g in found) >= 2, f"learning, not luck: {found}"
+
+
+def _first_adequate(config, engine, evaluator):
+    from coordinator.operators import trial_seeds
+    from shared.sim import is_adequate
+
+    for generation in range(config.run.generations):
+        candidates = engine.ask()
+        results = evaluator.evaluate(candidates, trial_seeds(config.run.seed, generation, len(candidates)))
+        if any(is_adequate(r, config.maze) for r in results):
+            return generation
+        engine.tell(results)
+    return None
+
+
+@pytest.mark.slow
+def test_mich1_improves_its_best_fitness_over_30_generations():
+    from coordinator.operators import trial_seeds
+
+    improved = 0
+    for seed in range(5):
+        config = from_dict({"run": {"algorithm": "mich1", "seed": seed}})
+        engine = config.make_engine()
+        evaluator = InProcessEvaluator(trial_spec(config))
+        fitness = []
+        for generation in range(31):
+            results = evaluator.evaluate(engine.ask(), trial_seeds(seed, generation, 1))
+            fitness.append(results[0].fitness)
+            engine.tell(results)
+        improved += max(fitness[1:]) > fitness[0]
+    assert improved >= 4
+
+
+@pytest.mark.parametrize(
+    "toml, message",
+    [
+        ("[pitt1]\npopsize = 4\n", "unknown key pitt1.popsize"),
+        ("[pitt1]\npopulation = -3\n", "pitt1.population must be a positive integer"),
+        ("[pitt1]\nmutation = 1.5\n", r"pitt1.mutation is a probability and must lie in \[0, 1\]"),
+        ("[run]\nmaze = 'attic'\n", "attic: neither a built-in maze"),
+        ("[run]\nmaze = 'warehouse'\nstart = 'roof'\n", "unknown start 'roof'"),
+        ("[colour]\nx = 1\n", r"unknown section \[colour\]"),
+        ("[robot]\nspeed = -1.0\n", "robot speed must be positive"),
+        ("nonsense", "not valid TOML"),
+    ],
+)
+def test_bad_config_fails_before_any_work(tmp_path, toml, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(toml)
+    proc = animat("evolve", "--config", path, "--out", tmp_path / "run", "--in-process", check=False)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and str(path) in proc.stderr
+
+    assert re.search(message, proc.stderr), proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_missing_config_and_existing_run_directory(tmp_path):
+    proc = animat("evolve", "--config", tmp_path / "absent.toml", "--in-process", check=False)
+    assert proc.returncode == 2 and "absent.toml: no such config file" in proc.stderr
+    animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", "--quiet")
+    proc = animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", check=False)
+    assert proc.returncode == 2 and "already holds a run" in proc.stderr
