@@ -10,8 +10,11 @@ from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
+from coordinator.dispatch import EvaluationError
 from coordinator.evaluate import Interrupted
+from shared import zenoh_config
 from shared.maze import Maze
+from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES
 from shared.rules import load_rule_set, random_rule_set
 from shared.sim import run_trial
 
@@ -49,14 +52,14 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_evaluator(args: argparse.Namespace, spec):
+def _make_evaluator(args: argparse.Namespace, spec, stop, say):
     if args.in_process:
         from coordinator.evaluate import InProcessEvaluator
 
         return InProcessEvaluator(spec)
-    from coordinator.dispatch import start_zenoh_evaluator
+    from coordinator.launch import start_zenoh_evaluator
 
-    return start_zenoh_evaluator(args, spec)
+    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say)
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -100,9 +103,16 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                 f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
                 f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
             )
-            evaluator = _make_evaluator(args, trial_spec(config))
+            evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
+            publish = getattr(evaluator, "publish", None)
+
+            def on_generation(record: dict) -> None:
+                progress(record)
+                if publish is not None:
+                    publish(run_dir.path.name, record)
+
             try:
-                outcome = evolve(run_dir, config, engine, totals, evaluator, stop, progress)
+                outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
             except Interrupted:
                 outcome = None
     finally:
@@ -124,6 +134,43 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         f"({why[outcome.reason]}); best rule set {run_dir.path / 'best.json'}",
         file=sys.stderr if args.json else sys.stdout,
     )
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from worker.run import run_worker
+
+    if args.capacity < 1:
+        raise ValueError(f"--capacity must be at least 1, got {args.capacity}")
+    return run_worker(args)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from coordinator.launch import run_router
+
+    return run_router(args)
+
+
+def cmd_workers(args: argparse.Namespace) -> int:
+    import json
+
+    from coordinator.launch import list_workers
+
+    if not zenoh_config.uses_network(args):
+        args.connect = ["tcp/127.0.0.1:7447"]
+    with zenoh_config.open_session(zenoh_config.config_from_args(args), wait=5, what="workers") as session:
+        workers = list_workers(session, args.namespace)
+    if args.json:
+        for w in workers:
+            print(json.dumps(w))
+        return 0
+    print(f"{'worker':<24} {'kind':<6} {'capacity':>8} {'host':<16} {'served':>8} {'busy':>5}")
+    for w in workers:
+        print(
+            f"{w['worker_id']:<24} {w['kind']:<6} {w['capacity']:>8} {w['host']:<16} "
+            f"{w.get('evaluations', '?'):>8} {str(w.get('busy', '?')):>5}"
+        )
+    print(f"{len(workers)} workers alive")
     return 0
 
 
@@ -158,7 +205,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--in-process", action="store_true", help="evaluate inside this process (no zenoh)")
     p.add_argument("--quiet", action="store_true", help="print only the final summary")
     p.add_argument("--json", action="store_true", help="print each generation's record as JSON on stdout")
+    p.add_argument(
+        "--workers", type=int, help="local worker processes when no zenoh network is given (default: cores)"
+    )
+    p.add_argument(
+        "--namespace", default=DEFAULT_NAMESPACE, help="key prefix shared with the workers (default animat)"
+    )
+    p.add_argument(
+        "--wait-workers", type=float, metavar="S", help="fail after S seconds with no worker (default: wait)"
+    )
+    p.add_argument(
+        "--wait-router",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="retry opening the zenoh session for S seconds (default 30)",
+    )
+    p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
+    p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
+    zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_evolve)
+
+    p = sub.add_parser("worker", help="serve trial evaluations over zenoh")
+    p.add_argument("--id", help="worker id, unique in the namespace (default HOST-PID)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
+    p.add_argument("--capacity", type=int, default=8, help="most candidates per request (default 8)")
+    p.add_argument(
+        "--max-request-bytes",
+        type=int,
+        default=MAX_REQUEST_BYTES,
+        help=f"largest request accepted (default {MAX_REQUEST_BYTES})",
+    )
+    zenoh_config.add_arguments(p)
+    p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("router", help="run a zenoh router for runs that span hosts")
+    zenoh_config.add_arguments(p)
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("workers", help="list the workers alive now")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
+    p.add_argument("--json", action="store_true", help="one JSON object per worker")
+    zenoh_config.add_arguments(p)
+    p.set_defaults(func=cmd_workers)
 
     p = sub.add_parser("maze", help="maze tools")
     maze_sub = p.add_subparsers(dest="maze_command", required=True, metavar="ACTION")
@@ -173,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, EvaluationError) as exc:
         print(f"animat: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

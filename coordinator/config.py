@@ -18,7 +18,7 @@ from coordinator.operators import check_positive
 from coordinator.pitt1 import Pitt1, Pitt1Config
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
-from shared.sim import MAX_STEPS, Robot
+from shared.sim import ADEQUATE_FRACTION, MAX_STEPS, Robot
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -53,12 +53,16 @@ class RunSettings:
 
 @dataclass(frozen=True)
 class TrialSettings:
-    """[trial]: max_steps per trial (steps of robot.dt s; 2000 = 200 s)."""
+    """[trial]: max_steps per trial (steps of robot.dt s; 2000 = 200 s); adequate_fraction of the
+    maze diagonal that an adequate trial's D must reach."""
 
     max_steps: int = MAX_STEPS
+    adequate_fraction: float = ADEQUATE_FRACTION
 
     def __post_init__(self) -> None:
         check_positive("trial.max_steps", self.max_steps)
+        if not 0.0 <= self.adequate_fraction <= 1.0:
+            raise ValueError(f"trial.adequate_fraction must lie in [0, 1], got {self.adequate_fraction}")
 
 
 @dataclass(frozen=True)
@@ -108,11 +112,14 @@ def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
     for key in doc:
         if key not in known_sections:
             raise ValueError(f"unknown section [{key}] (known: {', '.join(sorted(known_sections))})")
-    run_doc = {**doc.get("run", {}), **{k: v for k, v in (overrides or {}).items() if v is not None}}
-    run = _section(RunSettings, {"run": run_doc}, "run")
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    run = _section(RunSettings, {"run": {**doc.get("run", {}), **given}}, "run")
+    for name, (_, section_config) in ENGINES.items():
+        if name in doc:
+            _section(section_config, doc, name)  # a section for the other engine is checked too
     _, engine_config = ENGINES[run.algorithm]
-    if isinstance(doc.get("maze"), dict):
-        maze = Maze.from_dict(doc["maze"], where="config maze")
+    if isinstance(doc.get("maze"), dict) and "maze" not in given:
+        maze = Maze.from_dict(doc["maze"], where="config maze")  # a run directory's resolved maze
     else:
         maze = Maze.resolve(run.maze)
     maze.start_pose(run.start)

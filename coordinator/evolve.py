@@ -117,7 +117,10 @@ def evolve(
         wall_time = time.perf_counter() - started
         totals["evaluations"] += len(results)
         totals["elapsed"] += wall_time
-        adequate = [is_adequate(r, config.maze, config.trial.max_steps) for r in results]
+        adequate = [
+            is_adequate(r, config.maze, config.trial.max_steps, config.trial.adequate_fraction)
+            for r in results
+        ]
         record = generation_record(
             generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"]
         )

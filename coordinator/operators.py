@@ -66,7 +66,7 @@ def rng_from_state(state: str) -> np.random.Generator:
 
 
 def trial_seeds(run_seed: int, generation: int, n: int) -> np.ndarray:
-    """Per-candidate trial seeds (n,) uint32 from the run's seed, the generation and the index.
+    """Per-candidate trial seeds (n,) int64 in [0, 2**32) from the run's seed, generation and index.
 
     Independent of which worker runs a trial, so results never depend on dispatch.
     """

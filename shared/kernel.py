@@ -212,7 +212,7 @@ def sense_many(x, y, heading, angles, max_range, width, height, boxes, out):
 
 @_jit
 def move(x, y, heading, theta, speed, dt, max_turn_rate):
-    """Exact constant-(v, ω) arc step; ω = ω_max θ/π, heading += -ω dt, wrapped to [-π, π)."""
+    """Exact constant-(v, ω) arc step; ω = ω_max θ/π, heading += -ω dt, wrapped to [-π, π]."""
     dpsi = -(max_turn_rate * dt / math.pi) * theta
     half = 0.5 * dpsi
     chord = speed * dt if half == 0.0 else speed * dt * math.sin(half) / half

@@ -19,7 +19,7 @@ import numpy as np
 from shared import kernel
 from shared.fuzzy import FuzzySystem
 from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
-from shared.rules import validate_rule_sets
+from shared.rules import N_SENSORS, validate_rule_sets
 
 MAX_STEPS = 2000
 """Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
@@ -45,6 +45,11 @@ class Robot:
         if self.max_turn_rate < 0 or self.noise_sigma < 0:
             raise ValueError("robot max_turn_rate and noise_sigma must be >= 0")
         object.__setattr__(self, "sensor_angles", tuple(float(a) for a in self.sensor_angles))
+        if len(self.sensor_angles) != N_SENSORS:
+            raise ValueError(
+                f"robot sensor_angles must hold {N_SENSORS} angles (one per rule input field), "
+                f"got {len(self.sensor_angles)}"
+            )
 
 
 @dataclass
@@ -80,9 +85,15 @@ class TrialResult:
         )
 
 
-def is_adequate(result: TrialResult, maze: Maze, max_steps: int = MAX_STEPS) -> bool:
-    """SPEC.md: no collision in the full trial and D >= 0.4 × the maze's diagonal."""
-    return not result.collided and result.steps >= max_steps and result.distance >= 0.4 * maze.diagonal
+ADEQUATE_FRACTION = 0.4
+"""An adequate trial reaches at least this fraction of the maze's diagonal (SPEC.md)."""
+
+
+def is_adequate(
+    result: TrialResult, maze: Maze, max_steps: int = MAX_STEPS, fraction: float = ADEQUATE_FRACTION
+) -> bool:
+    """SPEC.md: no collision in the full trial and D >= fraction × the maze's diagonal."""
+    return not result.collided and result.steps >= max_steps and result.distance >= fraction * maze.diagonal
 
 
 def run_trial(

@@ -1,0 +1,143 @@
+"""Starting the zenoh side of a run: the session, the embedded local workers, the router, listings.
+
+With no zenoh flags, ``animat evolve`` is self-contained: its session listens on
+a free loopback port and it starts ``--workers N`` worker processes (fresh
+interpreters: zenoh sessions do not survive fork) that connect to it; it stops
+them at the end. With ``--connect`` or a zenoh config it joins that network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import msgpack
+import zenoh
+
+from coordinator.dispatch import EvaluationError, ZenohEvaluator
+from coordinator.evaluate import TrialSpec
+from shared import zenoh_config
+from shared.protocol import WorkerInfo, alive_pattern, info_key
+
+
+def free_loopback_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subprocess.Popen]:
+    """``n`` worker processes connecting to ``endpoint`` (client mode, loopback)."""
+    return [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "coordinator.cli",
+                "worker",
+                "--connect",
+                endpoint,
+                "--namespace",
+                namespace,
+                "--id",
+                f"local-{os.getpid()}-{i}",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+        )
+        for i in range(n)
+    ]
+
+
+def stop_processes(processes: list[subprocess.Popen], grace: float = 10.0) -> None:
+    for p in processes:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    for p in processes:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) -> ZenohEvaluator:
+    """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network."""
+    processes: list[subprocess.Popen] = []
+    if zenoh_config.uses_network(args):
+        config = zenoh_config.config_from_args(args)
+    else:
+        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+        config = zenoh_config.build_config("peer", listen=[endpoint])
+    session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator")
+    if not zenoh_config.uses_network(args):
+        n = args.workers or os.cpu_count() or 1
+        processes = start_local_workers(n, endpoint, args.namespace)
+        say(f"started {n} local worker processes on {endpoint}")
+
+    def close() -> None:
+        stop_processes(processes)
+        session.close()
+
+    def stopped() -> bool:
+        if processes and all(p.poll() is not None for p in processes):
+            codes = ", ".join(str(p.returncode) for p in processes)
+            raise EvaluationError(f"every local worker process exited (exit codes {codes})")
+        return stop()
+
+    return ZenohEvaluator(
+        session,
+        spec,
+        args.namespace,
+        batch_size=args.batch_size,
+        timeout=args.timeout,
+        wait_workers=args.wait_workers,
+        stop=stopped,
+        say=say,
+        on_close=close,
+    )
+
+
+def list_workers(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> list[dict]:
+    """The workers alive now, with what each says of itself (evaluations served, busy)."""
+    workers = []
+    for reply in session.liveliness().get(alive_pattern(namespace), timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            info = WorkerInfo.from_alive_key(namespace, str(reply.ok.key_expr))
+        except ValueError:
+            continue
+        status: dict = {}
+        for r in session.get(info_key(namespace, info.worker_id), timeout=timeout):
+            if r.ok is not None:
+                status = msgpack.unpackb(r.ok.payload.to_bytes(), raw=False)
+        workers.append({**info.__dict__, **status})
+    return sorted(workers, key=lambda w: w["worker_id"])
+
+
+def run_router(args: argparse.Namespace) -> int:
+    """A zenoh router (a Python session in router mode) until SIGINT/SIGTERM."""
+    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    config = zenoh_config.build_config(
+        "router",
+        connect=args.connect,
+        listen=listen,
+        config_file=args.zenoh_config,
+        scout=args.scout,
+        extra=args.cfg,
+    )
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with zenoh_config.open_session(config, wait=0, what="router"):
+        print(f"animat router listening on {', '.join(listen)}", flush=True)
+        stop.wait()
+    return 0

@@ -1,0 +1,281 @@
+"""The evaluation wire protocol: key expressions and msgpack messages (docs/protocol.md).
+
+Pure encoding and validation, no zenoh: the worker's serving loop and the
+coordinator's dispatcher put these bytes on the wire.
+
+A request carries everything a trial needs (the maze itself, so a worker
+needs no files); a reply carries per candidate either a trial result or an
+error. Arrays travel as little-endian bytes with an explicit shape.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass
+
+import msgpack
+import numpy as np
+
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.rules import validate_rule_set
+from shared.sim import Robot, TrialResult
+
+PROTOCOL_VERSION = 1
+DEFAULT_NAMESPACE = "animat"
+MAX_REQUEST_BYTES = 4 * 1024 * 1024
+"""Default largest request a worker accepts (bytes); a Pitt1 generation is ~15 kB."""
+
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+class ProtocolError(ValueError):
+    """A message that does not follow the protocol; the text says what is wrong."""
+
+
+# -- key expressions --------------------------------------------------------------------------
+
+
+def check_name(what: str, name: str) -> str:
+    """A worker id, host, namespace part or run id usable as one key chunk."""
+    if not _NAME.match(name):
+        raise ValueError(f"{what} {name!r} may hold only letters, digits and . _ -")
+    return name
+
+
+def eval_key(namespace: str, worker_id: str) -> str:
+    """The queryable a worker answers evaluation requests on."""
+    return f"{namespace}/worker/{worker_id}/eval"
+
+
+def info_key(namespace: str, worker_id: str) -> str:
+    """The queryable a worker answers status queries on."""
+    return f"{namespace}/worker/{worker_id}/info"
+
+
+def alive_key(namespace: str, info: WorkerInfo) -> str:
+    """The worker's liveliness token: its attributes are key chunks."""
+    return (
+        f"{namespace}/alive/worker/{info.worker_id}/{info.kind}/{info.capacity}/{info.protocol}/{info.host}"
+    )
+
+
+def alive_pattern(namespace: str) -> str:
+    return f"{namespace}/alive/worker/**"
+
+
+def run_key(namespace: str, run_id: str) -> str:
+    """Where a coordinator publishes its run's generation records."""
+    return f"{namespace}/run/{run_id}/generation"
+
+
+@dataclass(frozen=True)
+class WorkerInfo:
+    """What a worker announces. kind: sim | robot; capacity: candidates per request."""
+
+    worker_id: str
+    kind: str
+    capacity: int
+    protocol: int
+    host: str
+
+    @classmethod
+    def from_alive_key(cls, namespace: str, key: str) -> WorkerInfo:
+        prefix = f"{namespace}/alive/worker/"
+        parts = key[len(prefix) :].split("/") if key.startswith(prefix) else []
+        if len(parts) != 5:
+            raise ProtocolError(f"not a worker liveliness key: {key}")
+        worker_id, kind, capacity, protocol, host = parts
+        try:
+            return cls(worker_id, kind, int(capacity), int(protocol), host)
+        except ValueError:
+            raise ProtocolError(f"bad capacity or protocol in worker liveliness key: {key}") from None
+
+
+# -- requests ---------------------------------------------------------------------------------
+
+
+@dataclass
+class Request:
+    """An evaluation request: rule sets (B, R, 6) with one seed each, and the trial settings."""
+
+    rule_sets: np.ndarray
+    seeds: np.ndarray
+    maze: Maze
+    start: str | None
+    robot: Robot
+    fuzzy: FuzzySystem
+    max_steps: int
+    trajectories: bool = True
+    request_id: str = ""
+
+
+def encode_request(req: Request) -> bytes:
+    rule_sets = np.asarray(req.rule_sets)
+    return msgpack.packb(
+        {
+            "protocol": PROTOCOL_VERSION,
+            "request_id": req.request_id,
+            "rule_sets": {"shape": list(rule_sets.shape), "data": rule_sets.astype("<i4").tobytes()},
+            "seeds": [int(s) for s in req.seeds],
+            "maze": req.maze.to_dict(),
+            "start": req.start,
+            "robot": dataclasses.asdict(req.robot),
+            "fuzzy": dataclasses.asdict(req.fuzzy),
+            "max_steps": int(req.max_steps),
+            "trajectories": bool(req.trajectories),
+        },
+        use_bin_type=True,
+    )
+
+
+def _field(doc: dict, name: str, kinds: type):
+    if name not in doc:
+        raise ProtocolError(f"request is missing field {name!r}")
+    value = doc[name]
+    if not isinstance(value, kinds) or (isinstance(value, bool) and kinds is int):
+        raise ProtocolError(f"request field {name!r} has the wrong type ({type(value).__name__})")
+    return value
+
+
+def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
+    if len(payload) > max_bytes:
+        raise ProtocolError(f"{what} of {len(payload)} bytes exceeds the limit of {max_bytes} bytes")
+    try:
+        doc = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise ProtocolError(f"{what} is not valid msgpack ({type(exc).__name__})") from None
+    if not isinstance(doc, dict):
+        raise ProtocolError(f"{what} must be a msgpack map")
+    if doc.get("protocol") != PROTOCOL_VERSION:
+        raise ProtocolError(
+            f"protocol version {doc.get('protocol')!r} not supported (this side speaks {PROTOCOL_VERSION})"
+        )
+    return doc
+
+
+def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Request:
+    """Parse and validate a request; ProtocolError names the first thing wrong.
+
+    Rule sets are not validated here: a bad rule set is a per-candidate error.
+    """
+    doc = _unpack(payload, max_bytes, "request")
+    packed = _field(doc, "rule_sets", dict)
+    shape = packed.get("shape")
+    data = packed.get("data")
+    if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(n, int) and n > 0 for n in shape)):
+        raise ProtocolError(f"rule_sets.shape must be [B, R, 6] of positive integers, got {shape!r}")
+    if not isinstance(data, bytes) or len(data) != 4 * shape[0] * shape[1] * shape[2]:
+        raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
+    rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
+    seeds = _field(doc, "seeds", list)
+    if len(seeds) != shape[0] or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise ProtocolError(f"seeds must be {shape[0]} non-negative integers, one per rule set")
+    try:
+        maze = Maze.from_dict(_field(doc, "maze", dict), where="request maze")
+        start = doc.get("start")
+        if start is not None and not isinstance(start, str):
+            raise ProtocolError("request field 'start' must be a string or nil")
+        maze.start_pose(start)
+        robot = Robot(**_field(doc, "robot", dict))
+        fuzzy = FuzzySystem(**_field(doc, "fuzzy", dict))
+    except TypeError as exc:
+        raise ProtocolError(f"request has a bad robot or fuzzy setting ({exc})") from None
+    max_steps = _field(doc, "max_steps", int)
+    if not 1 <= max_steps <= 1_000_000:
+        raise ProtocolError(f"max_steps must lie in 1..1000000, got {max_steps}")
+    return Request(
+        rule_sets=rule_sets,
+        seeds=np.array(seeds, dtype=np.int64),
+        maze=maze,
+        start=start,
+        robot=robot,
+        fuzzy=fuzzy,
+        max_steps=max_steps,
+        trajectories=bool(doc.get("trajectories", True)),
+        request_id=str(doc.get("request_id", "")),
+    )
+
+
+def check_candidate(req: Request, index: int) -> str | None:
+    """The error of candidate ``index`` (an invalid rule set), or None if it can be evaluated."""
+    try:
+        validate_rule_set(req.rule_sets[index], req.fuzzy.n_input_mfs, req.fuzzy.n_output_mfs)
+    except ValueError as exc:
+        return f"rule set {index}: {exc}"
+    return None
+
+
+# -- replies ----------------------------------------------------------------------------------
+
+
+def encode_reply(request_id: str, worker_id: str, outcomes: list[TrialResult | str], elapsed: float) -> bytes:
+    """A reply: per candidate a TrialResult or an error string, in request order."""
+    results = []
+    for out in outcomes:
+        if isinstance(out, str):
+            results.append({"ok": False, "error": out})
+        else:
+            results.append(
+                {
+                    "ok": True,
+                    "distance": out.distance,
+                    "fitness": out.fitness,
+                    "collided": out.collided,
+                    "steps": out.steps,
+                    "seed": out.seed,
+                    "activity": out.activity.astype("<f8").tobytes(),
+                    "trajectory": out.trajectory.astype("<f4").tobytes(),
+                }
+            )
+    doc = {
+        "protocol": PROTOCOL_VERSION,
+        "request_id": request_id,
+        "worker": worker_id,
+        "elapsed": elapsed,
+        "results": results,
+    }
+    return msgpack.packb(doc, use_bin_type=True)
+
+
+def decode_reply(payload: bytes, n_candidates: int, max_bytes: int = 1 << 30) -> list[TrialResult | str]:
+    """Per candidate a TrialResult or the worker's error string."""
+    doc = _unpack(payload, max_bytes, "reply")
+    results = doc.get("results")
+    if not isinstance(results, list) or len(results) != n_candidates:
+        raise ProtocolError(f"reply must carry {n_candidates} results")
+    out: list[TrialResult | str] = []
+    for r in results:
+        if not r.get("ok"):
+            out.append(str(r.get("error", "unknown error")))
+            continue
+        trajectory = np.frombuffer(r["trajectory"], dtype="<f4").reshape(-1, 3).copy()
+        out.append(
+            TrialResult(
+                distance=float(r["distance"]),
+                fitness=float(r["fitness"]),
+                collided=bool(r["collided"]),
+                steps=int(r["steps"]),
+                activity=np.frombuffer(r["activity"], dtype="<f8").copy(),
+                trajectory=trajectory,
+                seed=int(r["seed"]),
+            )
+        )
+    return out
+
+
+def encode_error(message: str) -> bytes:
+    """The payload of an error reply (zenoh reply_err) to a whole request."""
+    return msgpack.packb({"protocol": PROTOCOL_VERSION, "error": message}, use_bin_type=True)
+
+
+def decode_error(payload: bytes) -> str:
+    """The message of an error reply; zenoh's own errors (e.g. ``Timeout``) are plain text."""
+    try:
+        doc = msgpack.unpackb(payload, raw=False)
+        if isinstance(doc, dict) and "error" in doc:
+            return str(doc["error"])
+    except Exception:
+        pass
+    return payload.decode("utf-8", "replace")

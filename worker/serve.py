@@ -1,0 +1,114 @@
+"""A worker's serving loop: announce, answer evaluation queries one at a time, drain on stop.
+
+The worker declares its evaluation queryable first and its liveliness token
+second (so a coordinator that sees the token can reach the queryable). Queries
+arrive on zenoh's callback thread and are queued; the main thread evaluates
+them one by one (CPU-bound: more cores, more worker processes). A malformed
+request gets an error reply naming what is wrong, and the worker goes on. On
+stop the token goes first (no new work is sent), then the queued work is done.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+import traceback
+from typing import Protocol
+
+import msgpack
+import zenoh
+
+from shared.protocol import (
+    MAX_REQUEST_BYTES,
+    Request,
+    WorkerInfo,
+    alive_key,
+    decode_request,
+    encode_error,
+    encode_reply,
+    eval_key,
+    info_key,
+)
+from shared.sim import TrialResult
+
+
+class Backend(Protocol):
+    kind: str
+
+    def warm_up(self) -> None: ...
+
+    def evaluate(self, req: Request) -> list[TrialResult | str]: ...
+
+
+class Worker:
+    """One worker on one session; :meth:`serve` runs until ``stop`` is set."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        info: WorkerInfo,
+        backend: Backend,
+        namespace: str,
+        max_request_bytes: int = MAX_REQUEST_BYTES,
+    ) -> None:
+        self.session = session
+        self.info = info
+        self.backend = backend
+        self.namespace = namespace
+        self.max_request_bytes = max_request_bytes
+        self.stats = {"requests": 0, "evaluations": 0, "errors": 0, "busy": False, "started": time.time()}
+        self._queries: queue.Queue = queue.Queue()
+
+    def _reply_info(self, query: zenoh.Query) -> None:
+        with query:
+            doc = {**self.info.__dict__, **self.stats, "queued": self._queries.qsize()}
+            query.reply(query.key_expr, msgpack.packb(doc))
+
+    def handle(self, query: zenoh.Query) -> None:
+        """Answer one evaluation query: a reply, or an error reply saying what is wrong."""
+        with query:
+            self.stats["requests"] += 1
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            started = time.perf_counter()
+            try:
+                req = decode_request(payload, self.max_request_bytes)
+                self.stats["busy"] = True
+                outcomes = self.backend.evaluate(req)
+            except ValueError as exc:
+                self.stats["errors"] += 1
+                query.reply_err(encode_error(str(exc)))
+                return
+            except Exception as exc:  # a bug must not take the worker down
+                self.stats["errors"] += 1
+                traceback.print_exc()
+                query.reply_err(encode_error(f"internal worker error: {type(exc).__name__}: {exc}"))
+                return
+            finally:
+                self.stats["busy"] = False
+            self.stats["evaluations"] += sum(not isinstance(o, str) for o in outcomes)
+            reply = encode_reply(req.request_id, self.info.worker_id, outcomes, time.perf_counter() - started)
+            query.reply(query.key_expr, reply)
+
+    def serve(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+        ns, wid = self.namespace, self.info.worker_id
+        evaluations = self.session.declare_queryable(eval_key(ns, wid), self._queries.put)
+        status = self.session.declare_queryable(info_key(ns, wid), self._reply_info)
+        token = self.session.liveliness().declare_token(alive_key(ns, self.info))
+        if ready is not None:
+            ready.set()
+        try:
+            while not stop.is_set():
+                try:
+                    self.handle(self._queries.get(timeout=0.2))
+                except queue.Empty:
+                    continue
+        finally:
+            token.undeclare()
+            evaluations.undeclare()
+            while True:
+                try:
+                    self.handle(self._queries.get_nowait())
+                except queue.Empty:
+                    break
+            status.undeclare()
