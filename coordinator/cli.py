@@ -229,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("worker", help="serve trial evaluations over zenoh")
     p.add_argument("--id", help="worker id, unique in the namespace (default HOST-PID)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
-    p.add_argument("--capacity", type=int, default=8, help="most candidates per request (default 8)")
+    p.add_argument("--capacity", type=int, default=16, help="most candidates per request (default 16)")
     p.add_argument(
         "--max-request-bytes",
         type=int,

@@ -147,6 +147,9 @@ class ZenohEvaluator:
             return
         gone = self.workers.pop(info.worker_id, None)
         if gone is not None:
+            if gone.inflight:
+                n = sum(len(self._queries[qid].indices) for qid in gone.inflight)
+                self.say(f"worker {info.worker_id} left with {n} candidates in flight: re-sending them")
             for qid in sorted(gone.inflight):
                 requeue(self._queries.pop(qid), f"worker {info.worker_id} left during the evaluation")
 

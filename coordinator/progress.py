@@ -1,4 +1,4 @@
-"""Per-generation progress: a rich live line on stderr, JSON records on stdout, or nothing."""
+"""Per-generation progress: a rich live line on stderr, or JSON records on stdout; --quiet: no notices."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ class GenerationProgress:
 
     def __init__(self, total: int, done: int, quiet: bool = False, as_json: bool = False) -> None:
         self.as_json = as_json
-        self.console = Console(stderr=True, quiet=quiet or as_json)
+        self.console = Console(stderr=True, quiet=quiet)
         self.bar = Progress(
             TextColumn("[bold]gen {task.completed:>4.0f}/{task.total:.0f}"),
             BarColumn(),
@@ -42,7 +42,8 @@ class GenerationProgress:
         )
         if self.as_json:
             print(json.dumps(record), flush=True)
-        self.console.print(line, highlight=False)
+        else:
+            self.console.print(line, highlight=False)
         self.bar.update(self.task, advance=1, description=f"best {record['best']:.3f}  {rate:.0f} evals/s")
 
     def say(self, message: str) -> None:

@@ -1,0 +1,69 @@
+"""Real processes and real zenoh sessions on loopback: a router, workers, and a client session."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import time
+import uuid
+
+import pytest
+import zenoh
+
+from coordinator.launch import free_loopback_port, stop_processes
+from shared import zenoh_config
+from shared.protocol import alive_pattern
+from tests.helpers import spawn
+
+_ids = itertools.count()
+
+
+@pytest.fixture(scope="module")
+def router():
+    """A zenoh router (``animat router``) on a free loopback port; yields its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    proc = spawn("router", "--listen", endpoint)
+    line = proc.stdout.readline()
+    assert "listening" in line, proc.stderr.read()
+    yield endpoint
+    stop_processes([proc])
+
+
+@pytest.fixture
+def namespace():
+    """A namespace of its own per test, so workers of one test never serve another."""
+    return f"t{uuid.uuid4().hex[:8]}"
+
+
+@pytest.fixture
+def session(router):
+    with zenoh.open(zenoh_config.build_config(connect=[router])) as s:
+        yield s
+
+
+def wait_for_workers(session: zenoh.Session, namespace: str, n: int, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if len([r for r in session.liveliness().get(alive_pattern(namespace), timeout=1) if r.ok]) >= n:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{n} workers did not come up in {timeout} s")
+
+
+@pytest.fixture
+def workers(router, namespace, session):
+    """Start workers: ``workers(n)`` -> list of Popen; all are stopped after the test."""
+    started: list[subprocess.Popen] = []
+
+    def start(n: int, *extra: str, wait: bool = True) -> list[subprocess.Popen]:
+        procs = [
+            spawn("worker", "--connect", router, "--namespace", namespace, "--id", f"w{next(_ids)}", *extra)
+            for _ in range(n)
+        ]
+        started.extend(procs)
+        if wait:
+            wait_for_workers(session, namespace, len([p for p in started if p.poll() is None]))
+        return procs
+
+    yield start
+    stop_processes(started)
