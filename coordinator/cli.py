@@ -128,10 +128,17 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         )
         return 128 + (stop.signal or signal.SIGINT)
     why = {"generations": "generation limit", "adequate": "adequate rule set", "target": "target fitness"}
+    first = totals["first_adequate"]
+    adequate = (
+        f"first adequate at generation {first} ({run_dir.path / 'adequate.json'})"
+        if first is not None
+        else "no adequate rule set"
+    )
+    n = outcome.generation
     print(
-        f"{s.algorithm} {config.maze.name}/{start}: best fitness {outcome.best_fitness:.3f} m after "
-        f"{outcome.generation} generations, {totals['evaluations']} evaluations, {totals['elapsed']:.1f} s "
-        f"({why[outcome.reason]}); best rule set {run_dir.path / 'best.json'}",
+        f"{s.algorithm} {config.maze.name}/{start}: stopped by the {why[outcome.reason]} after {n} "
+        f"generation{'s' * (n != 1)}, {totals['evaluations']} evaluations, {totals['elapsed']:.1f} s; "
+        f"best fitness {outcome.best_fitness:.3f} m ({run_dir.path / 'best.json'}); {adequate}",
         file=sys.stderr if args.json else sys.stdout,
     )
     return 0

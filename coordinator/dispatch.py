@@ -234,7 +234,7 @@ class ZenohEvaluator:
 
     def _no_workers(self, since: float) -> None:
         now = time.monotonic()
-        if now - self._said_waiting >= 30.0:
+        if now - since >= 2.0 and now - self._said_waiting >= 30.0:
             self._said_waiting = now
             self.say(f"no workers alive on {alive_pattern(self.namespace)}: waiting for one to join")
         waited = now - since

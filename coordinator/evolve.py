@@ -75,18 +75,22 @@ def generation_record(
     }
 
 
+def _fresh_totals() -> dict:
+    return {"evaluations": 0, "best_fitness": -1.0, "elapsed": 0.0, "first_adequate": None}
+
+
 def open_run(run_dir: RunDirectory, config: RunConfig | None, generations: int | None = None):
     """A fresh engine for a new run (``config`` given), or the engine and totals from the checkpoint.
 
-    Returns (config, engine, totals) with totals {evaluations, best_fitness, elapsed}.
+    Returns (config, engine, totals) with totals {evaluations, best_fitness, elapsed, first_adequate}.
     """
     if config is not None:
         run_dir.create(config.to_dict())
-        return config, config.make_engine(), {"evaluations": 0, "best_fitness": -1.0, "elapsed": 0.0}
+        return config, config.make_engine(), _fresh_totals()
     config = run_config.from_dict(run_dir.config(), {"generations": generations})
     state = run_dir.read_checkpoint()
     if state is None:
-        return config, config.make_engine(), {"evaluations": 0, "best_fitness": -1.0, "elapsed": 0.0}
+        return config, config.make_engine(), _fresh_totals()
     engine_cls, _ = ENGINES[config.run.algorithm]
     engine = engine_cls.from_state(state["engine"])
     run_dir.keep_records_before(engine.generation)
@@ -130,6 +134,10 @@ def evolve(
         if results[best].fitness > totals["best_fitness"]:
             totals["best_fitness"] = results[best].fitness
             run_dir.save_rule_set("best", candidates[best], results[best], **meta)
+        if any(adequate) and totals["first_adequate"] is None:
+            totals["first_adequate"] = generation
+            first = max((i for i in range(len(results)) if adequate[i]), key=lambda i: results[i].fitness)
+            run_dir.save_rule_set("adequate", candidates[first], results[first], **meta)
         run_dir.append_record(record)
         run_dir.write_checkpoint({"engine": engine.state(), "totals": totals})
         if on_generation:

@@ -16,9 +16,10 @@ from shared.rules import N_SENSORS
 def roulette(rng: np.random.Generator, fitness: np.ndarray, size: tuple[int, ...]) -> np.ndarray:
     """Indices drawn with probability ∝ fitness (>= 0); all-zero fitness picks uniformly."""
     fitness = np.asarray(fitness, dtype=float)
-    total = fitness.sum()
-    p = fitness / total if total > 0 else None
-    return rng.choice(len(fitness), size=size, p=p)
+    wheel = np.cumsum(fitness)
+    if wheel[-1] <= 0:
+        return rng.integers(0, len(fitness), size)
+    return np.searchsorted(wheel, rng.random(size) * wheel[-1], side="right").clip(max=len(fitness) - 1)
 
 
 def mutate(
@@ -31,16 +32,13 @@ def mutate(
     """
     out = rules.copy()
     lead = rules.shape[:-1]
-    hit_input = rng.random(lead) < rate
-    field = rng.integers(0, N_SENSORS, lead)
-    shift_input = rng.integers(1, n_input_mfs, lead)
-    hit_output = rng.random(lead) < rate
-    shift_output = rng.integers(1, n_output_mfs, lead)
-    old = np.take_along_axis(out, field[..., None], axis=-1)[..., 0]
-    new = (old - 1 + shift_input) % n_input_mfs + 1
-    np.put_along_axis(out, field[..., None], np.where(hit_input, new, old)[..., None], axis=-1)
-    new_out = (out[..., N_SENSORS] - 1 + shift_output) % n_output_mfs + 1
-    out[..., N_SENSORS] = np.where(hit_output, new_out, out[..., N_SENSORS])
+    hit_input = np.nonzero(rng.random(lead) < rate)
+    hit_output = np.nonzero(rng.random(lead) < rate)
+    field = rng.integers(0, N_SENSORS, len(hit_input[0]))
+    where = (*hit_input, field)
+    out[where] = (out[where] - 1 + rng.integers(1, n_input_mfs, len(field))) % n_input_mfs + 1
+    where = (*hit_output, np.full(len(hit_output[0]), N_SENSORS))
+    out[where] = (out[where] - 1 + rng.integers(1, n_output_mfs, len(where[0]))) % n_output_mfs + 1
     return out
 
 

@@ -6,6 +6,7 @@ Layout::
     generations.jsonl    one JSON record per generation
     best.json            the best rule set ever found, with its trial's summary
     best_trajectory.npy  its trajectory, float32 (steps, 3): x m, y m, heading rad
+    adequate.json, adequate.npy   the first adequate rule set (if one was found) and its trajectory
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
 

@@ -255,12 +255,12 @@ def test_no_worker_fails_after_wait_workers(tmp_path, router, namespace):
         "--namespace",
         namespace,
         "--wait-workers",
-        "1",
+        "3",
         "--out",
         tmp_path / "none",
         check=False,
     )
-    assert proc.returncode == 2 and "no worker joined within 1 s" in proc.stderr
+    assert proc.returncode == 2 and "no worker joined within 3 s" in proc.stderr
     assert "waiting for one to join" in proc.stderr
 
 

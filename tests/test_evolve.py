@@ -166,7 +166,11 @@ def test_until_adequate_and_target_fitness_stop_early(tmp_path):
         "--in-process",
         "--quiet",
     )
-    assert "(adequate rule set)" in proc.stdout
+    assert "stopped by the adequate rule set" in proc.stdout
+    first = int(proc.stdout.split("first adequate at generation ")[1].split()[0])
+    adequate = json.loads((tmp_path / "a" / "adequate.json").read_text())
+    assert adequate["generation"] == first and not adequate["trial"]["collided"]
+    assert adequate["trial"]["steps"] == 2000
     records = [json.loads(line) for line in (tmp_path / "a" / "generations.jsonl").read_text().splitlines()]
     assert records[-1]["adequate"] and not any(r["adequate"] for r in records[:-1])
     proc = animat(
