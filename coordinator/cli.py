@@ -7,6 +7,7 @@ import signal
 import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 import numpy as np
 
@@ -14,8 +15,8 @@ from coordinator.dispatch import EvaluationError
 from coordinator.evaluate import Interrupted
 from shared import zenoh_config
 from shared.maze import Maze
-from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES
-from shared.rules import load_rule_set, random_rule_set
+from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES, check_namespace, run_id_for
+from shared.rules import random_rule_set
 from shared.sim import run_trial
 
 
@@ -26,21 +27,122 @@ def _version() -> str:
         return "unknown"
 
 
+def _trial_title(label: str, maze: Maze, start: str | None, result, dt: float) -> str:
+    start = start or next(iter(maze.starts))
+    end = "collided" if result.collided else "no collision"
+    return (
+        f"{label}  {maze.name}/{start}\nfitness {result.fitness:.2f} m, D {result.distance:.2f} m, "
+        f"{result.steps * dt:.1f} s survived ({end})"
+    )
+
+
 def cmd_trial(args: argparse.Namespace) -> int:
+    """``trial`` and ``replay``: run a rule set (or a random one) on any maze and start."""
+    from coordinator.results import load_saved
+
     maze = Maze.resolve(args.maze)
     if args.random:
-        rules = random_rule_set(np.random.default_rng(args.seed), args.rules)
+        rules, label = (
+            random_rule_set(np.random.default_rng(args.seed), args.rules),
+            f"random rule set {args.seed}",
+        )
     elif args.rule_set:
-        rules = load_rule_set(args.rule_set)
+        saved = load_saved(args.rule_set)
+        rules, label = saved.rules, saved.label
     else:
         raise ValueError("give a rule set file, or --random")
     result = run_trial(rules, maze, start=args.start, seed=args.seed)
-    start = args.start or next(iter(maze.starts))
-    print(f"{maze.name}/{start}: {result.summary()}")
+    print(f"{maze.name}/{args.start or next(iter(maze.starts))}: {result.summary()}")
     if args.output:
-        from coordinator.figures import save_maze_figure
+        from coordinator.figures import save_trial_figure
 
-        print(f"wrote {save_maze_figure(maze, args.output, result.trajectory)}")
+        title = _trial_title(label, maze, args.start, result, 0.1)
+        print(f"wrote {save_trial_figure(maze, args.start, result, args.output, title)}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from coordinator.figures import save_trial_figure
+    from coordinator.results import load_saved, step_strengths
+    from shared.fuzzy import FuzzyController
+    from shared.sim import run_trial as rerun
+
+    saved = load_saved(args.run, args.generation)
+    if saved.config is None:
+        raise ValueError(f"{args.run}: not a run directory (use 'animat replay' for a rule set file)")
+    c = saved.config
+    start = args.start or c.run.start
+    result = saved.trial
+    if result is None or not len(result.trajectory) or args.start not in (None, c.run.start):
+        result = rerun(
+            saved.rules,
+            c.maze,
+            start=start,
+            seed=result.seed if result else 0,
+            robot=c.robot,
+            fuzzy=c.fuzzy,
+            max_steps=c.trial.max_steps,
+        )
+    activity = None
+    if args.activity:
+        activity = step_strengths(
+            FuzzyController(saved.rules, c.fuzzy), c.maze, start, result.trajectory, c.robot
+        )
+    gen = "best" if saved.generation is None else f"generation {saved.generation}"
+    title = _trial_title(f"{c.run.algorithm} {gen}", c.maze, start, result, c.robot.dt)
+    out = args.output or f"{Path(args.run).name}-{args.generation}.png"
+    path = save_trial_figure(c.maze, start, result, out, title, c.robot, rays=args.rays, activity=activity)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from coordinator.figures import save_fitness_figure
+    from coordinator.rundir import RunDirectory
+
+    runs = {}
+    for run in args.runs:
+        records = RunDirectory(run).records()
+        if not records:
+            raise ValueError(f"{run}: no generations recorded (is it a run directory?)")
+        runs[Path(run).name] = records
+    print(f"wrote {save_fitness_figure(runs, args.output)}")
+    return 0
+
+
+def cmd_rules(args: argparse.Namespace) -> int:
+    from coordinator.export import rule_words
+    from coordinator.results import load_saved
+    from shared.fuzzy import FuzzySystem
+
+    saved = load_saved(args.source, args.generation)
+    system = saved.config.fuzzy if saved.config else FuzzySystem()
+    activity = saved.trial.activity if saved.trial is not None else np.zeros(len(saved.rules))
+    order = np.argsort(-activity, kind="stable")
+    if saved.trial is None:
+        print(f"# {saved.label}: no trial recorded, so no activity")
+    else:
+        print(f"# {saved.label}: activity = summed firing strength (>= cut-off) over its trial")
+    shown = 0
+    for r in order:
+        if args.active_only and activity[r] <= 0:
+            continue
+        shown += 1
+        print(f"{activity[r]:9.2f}  rule {r:>3}: {rule_words(saved.rules[r], system)}")
+    print(f"# {shown} of {len(saved.rules)} rules shown")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from coordinator.export import to_fcl, to_fll
+    from coordinator.results import load_saved
+    from shared.fuzzy import FuzzySystem
+
+    saved = load_saved(args.source, args.generation)
+    system = saved.config.fuzzy if saved.config else FuzzySystem()
+    text = (to_fll if args.format == "fll" else to_fcl)(saved.rules, system)
+    Path(args.output).write_text(text)
+    print(f"wrote {args.output} ({args.format.upper()}, {len(saved.rules)} rules)")
     return 0
 
 
@@ -96,7 +198,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         stop.signal = signum
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    evaluator = None
+    evaluator = publisher = None
     try:
         with GenerationProgress(s.generations, engine.generation, args.quiet, args.json) as progress:
             progress.say(
@@ -104,18 +206,37 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                 f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
             )
             evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
-            publish = getattr(evaluator, "publish", None)
+            if hasattr(evaluator, "session"):
+                from coordinator.dispatch import RunPublisher
+
+                about = {
+                    "algorithm": s.algorithm,
+                    "maze": config.maze.name,
+                    "start": start,
+                    "generations": s.generations,
+                }
+                run_id = run_id_for(run_dir.path.name)
+                publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
 
             def on_generation(record: dict) -> None:
                 progress(record)
-                if publish is not None:
-                    publish(run_dir.path.name, record)
+                if publisher is not None:
+                    publisher.record(record)
 
             try:
                 outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
             except Interrupted:
                 outcome = None
+            except EvaluationError as exc:
+                if publisher is not None:
+                    publisher.status("failed", error=str(exc))
+                raise
+            if publisher is not None:
+                stopped = outcome is None or outcome.reason == "stopped"
+                publisher.status("stopped" if stopped else "finished", generation=engine.generation)
     finally:
+        if publisher is not None:
+            publisher.close()
         if evaluator is not None:
             evaluator.close()
         for sig, handler in previous.items():
@@ -158,14 +279,26 @@ def cmd_router(args: argparse.Namespace) -> int:
     return run_router(args)
 
 
+def _network_session(args: argparse.Namespace, what: str):
+    """A session on the network the flags name; with none, the local router tcp/127.0.0.1:7447."""
+    if not zenoh_config.uses_network(args):
+        args.connect = ["tcp/127.0.0.1:7447"]
+    return zenoh_config.open_session(zenoh_config.config_from_args(args), wait=5, what=what)
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from coordinator.monitor import monitor
+
+    with _network_session(args, "monitor") as session:
+        return monitor(session, args.namespace, args.run)
+
+
 def cmd_workers(args: argparse.Namespace) -> int:
     import json
 
     from coordinator.launch import list_workers
 
-    if not zenoh_config.uses_network(args):
-        args.connect = ["tcp/127.0.0.1:7447"]
-    with zenoh_config.open_session(zenoh_config.config_from_args(args), wait=5, what="workers") as session:
+    with _network_session(args, "workers") as session:
         workers = list_workers(session, args.namespace)
     if args.json:
         for w in workers:
@@ -250,11 +383,52 @@ def build_parser() -> argparse.ArgumentParser:
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_router)
 
+    p = sub.add_parser("monitor", help="follow live runs over zenoh: generations and workers")
+    p.add_argument("--run", help="the run id (its directory name) to follow; exits when it ends")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
+    zenoh_config.add_arguments(p)
+    p.set_defaults(func=cmd_monitor)
+
     p = sub.add_parser("workers", help="list the workers alive now")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
     p.add_argument("--json", action="store_true", help="one JSON object per worker")
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_workers)
+
+    p = sub.add_parser("replay", help="run a saved rule set on any maze and start, and draw it")
+    p.add_argument("rule_set", help="rule set JSON file (e.g. a run's best.json)")
+    p.add_argument("--maze", default="warehouse", help="built-in maze name or maze JSON file")
+    p.add_argument("--start", help="named start (default: the maze's first)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("-o", "--output", default="replay.png", help="image file (default replay.png)")
+    p.set_defaults(func=cmd_trial, random=False, rules=50)
+
+    p = sub.add_parser("show", help="draw a run's rule set and trajectory as the paper's figures")
+    p.add_argument("run", help="run directory")
+    p.add_argument("--generation", default="best", help="'best' (default) or a generation number")
+    p.add_argument("--start", help="re-run the rule set from another start of the run's maze")
+    p.add_argument("--rays", action="store_true", help="draw the five sensor rays at a few points")
+    p.add_argument("--activity", action="store_true", help="colour the trajectory by the most active rule")
+    p.add_argument("-o", "--output", help="image file, .png or .svg (default RUN-GENERATION.png)")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("plot", help="best / mean / worst fitness against generations and evaluations")
+    p.add_argument("runs", nargs="+", help="one or more run directories, drawn on one figure")
+    p.add_argument("-o", "--output", default="fitness.png", help="image file (default fitness.png)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("rules", help="a rule base in words, most active rule first")
+    p.add_argument("source", help="run directory or rule set JSON file")
+    p.add_argument("--generation", default="best", help="for a run: 'best' (default) or a generation")
+    p.add_argument("--active-only", action="store_true", help="only rules that took part in the trial")
+    p.set_defaults(func=cmd_rules)
+
+    p = sub.add_parser("export", help="write a rule set as fuzzylite FLL or IEC 61131-7 FCL")
+    p.add_argument("source", help="run directory or rule set JSON file")
+    p.add_argument("--generation", default="best", help="for a run: 'best' (default) or a generation")
+    p.add_argument("--format", choices=("fll", "fcl"), required=True)
+    p.add_argument("-o", "--output", required=True, help="output file")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("maze", help="maze tools")
     maze_sub = p.add_subparsers(dest="maze_command", required=True, metavar="ACTION")
@@ -268,6 +442,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "namespace", None) is not None:
+            check_namespace(args.namespace)
         return args.func(args)
     except (ValueError, OSError, EvaluationError) as exc:
         print(f"animat: error: {exc}", file=sys.stderr)

@@ -118,7 +118,8 @@ class ZenohEvaluator:
             if r.ok is not None:
                 self._events.put(("ok", qid, r.ok.payload.to_bytes()))
             else:
-                self._events.put(("err", qid, decode_error(r.err.payload.to_bytes())))
+                message, retry = decode_error(r.err.payload.to_bytes())
+                self._events.put(("retry" if retry else "err", qid, message))
 
         def done() -> None:
             self._events.put(("done", qid, None))
@@ -217,11 +218,18 @@ class ZenohEvaluator:
                     for i, out in zip(q.indices, outcomes):
                         if results[i] is not None:
                             continue
+                        if not isinstance(out, str) and len(out.activity) != rule_sets.shape[1]:
+                            out = f"bad reply: activity of {len(out.activity)} rules for {rule_sets.shape[1]}"
                         if isinstance(out, str):
                             requeue(_Query(q.worker, [i]), out)
                         else:
                             results[i] = out
                             remaining -= 1
+                elif kind == "retry":  # not the candidates' fault: the worker is leaving
+                    q = finish(key)
+                    if q is not None:
+                        self.workers.pop(q.worker, None)
+                        pending.extendleft(i for i in reversed(q.indices) if results[i] is None)
                 elif kind in ("err", "done"):
                     q = finish(key)
                     if q is not None:
@@ -255,13 +263,17 @@ class ZenohEvaluator:
                 self._send(worker, batch, rule_sets, seeds)
 
     def _take(self, pending: deque, failures: dict, wid: str, size: int) -> list[int]:
-        """Up to ``size`` pending candidates, skipping those that failed on ``wid`` if others can run them."""
-        alone = len(self.workers) == 1
+        """Up to ``size`` pending candidates for worker ``wid``.
+
+        A candidate that failed on ``wid`` goes elsewhere while some live worker has not failed it;
+        once every live worker has, any may retry it (until max_attempts).
+        """
         batch = []
         for i in list(pending):
             if len(batch) == size:
                 break
-            if alone or all(w != wid for w, _ in failures[i]):
+            failed_on = {w for w, _ in failures[i]}
+            if wid not in failed_on or failed_on >= self.workers.keys():
                 batch.append(i)
                 pending.remove(i)
         return batch
@@ -274,7 +286,7 @@ class ZenohEvaluator:
                 rule_sets=rule_sets[batch],
                 seeds=seeds[batch],
                 maze=s.maze,
-                start=s.start,
+                start=s.start or next(iter(s.maze.starts)),
                 robot=s.robot,
                 fuzzy=s.fuzzy,
                 max_steps=s.max_steps,
@@ -292,12 +304,38 @@ class ZenohEvaluator:
             timeout=timeout,
         )
 
-    # -- progress -------------------------------------------------------------------------------
-
-    def publish(self, run_id: str, record: dict) -> None:
-        """Put a generation record (JSON) on the run's key for monitors."""
-        self.session.put(run_key(self.namespace, run_id), json.dumps(record).encode())
-
     def close(self) -> None:
         self._alive.undeclare()
         self.on_close()
+
+
+class RunPublisher:
+    """Publishes a run's generation records and status for monitors, and answers history queries.
+
+    Keys: ``NS/run/ID/generation`` (each record, JSON), ``NS/run/ID/status`` (JSON
+    {"run", "state": running | finished | stopped | failed, ...}), and the queryable
+    ``NS/run/ID/history`` (a JSON list of every record so far).
+    """
+
+    def __init__(self, session: zenoh.Session, namespace: str, run_id: str, about: dict) -> None:
+        self.session = session
+        self.run_id = run_id
+        self.records: list[dict] = []
+        self.about = {"run": run_id, **about}
+        self._keys = {k: run_key(namespace, run_id, k) for k in ("generation", "status", "history")}
+        self._history = session.declare_queryable(self._keys["history"], self._reply_history)
+        self.status("running")
+
+    def _reply_history(self, query: zenoh.Query) -> None:
+        with query:
+            query.reply(query.key_expr, json.dumps({**self.about, "records": self.records}).encode())
+
+    def record(self, record: dict) -> None:
+        self.records.append(record)
+        self.session.put(self._keys["generation"], json.dumps({"run": self.run_id, **record}).encode())
+
+    def status(self, state: str, **extra: object) -> None:
+        self.session.put(self._keys["status"], json.dumps({**self.about, "state": state, **extra}).encode())
+
+    def close(self) -> None:
+        self._history.undeclare()

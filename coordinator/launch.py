@@ -9,6 +9,7 @@ them at the end. With ``--connect`` or a zenoh config it joins that network.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -125,7 +126,7 @@ def list_workers(session: zenoh.Session, namespace: str, timeout: float = 2.0) -
 
 def run_router(args: argparse.Namespace) -> int:
     """A zenoh router (a Python session in router mode) until SIGINT/SIGTERM."""
-    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     config = zenoh_config.build_config(
         "router",
         connect=args.connect,
@@ -134,6 +135,7 @@ def run_router(args: argparse.Namespace) -> int:
         scout=args.scout,
         extra=args.cfg,
     )
+    listen = listen or json.loads(config.get_json("listen/endpoints"))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -44,6 +44,18 @@ def check_name(what: str, name: str) -> str:
     return name
 
 
+def check_namespace(namespace: str) -> str:
+    """A key prefix of one or more '/'-separated chunks of letters, digits and . _ -."""
+    for chunk in namespace.split("/"):
+        check_name("namespace chunk", chunk)
+    return namespace
+
+
+def run_id_for(name: str) -> str:
+    """A run directory's name made usable as a key chunk (other characters become '_')."""
+    return re.sub(r"[^A-Za-z0-9_.\-]", "_", name) or "run"
+
+
 def eval_key(namespace: str, worker_id: str) -> str:
     """The queryable a worker answers evaluation requests on."""
     return f"{namespace}/worker/{worker_id}/eval"
@@ -65,9 +77,9 @@ def alive_pattern(namespace: str) -> str:
     return f"{namespace}/alive/worker/**"
 
 
-def run_key(namespace: str, run_id: str) -> str:
-    """Where a coordinator publishes its run's generation records."""
-    return f"{namespace}/run/{run_id}/generation"
+def run_key(namespace: str, run_id: str, what: str = "generation") -> str:
+    """A run's keys: ``generation`` records, ``status`` and the ``history`` queryable ('*' for all runs)."""
+    return f"{namespace}/run/{run_id}/{what}"
 
 
 @dataclass(frozen=True)
@@ -139,6 +151,13 @@ def _field(doc: dict, name: str, kinds: type):
     return value
 
 
+def _optional(doc: dict, name: str, kind: type, default):
+    value = doc.get(name, default)
+    if not isinstance(value, kind):
+        raise ProtocolError(f"request field {name!r} must be a {kind.__name__}")
+    return value
+
+
 def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
     if len(payload) > max_bytes:
         raise ProtocolError(f"{what} of {len(payload)} bytes exceeds the limit of {max_bytes} bytes")
@@ -148,7 +167,8 @@ def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
         raise ProtocolError(f"{what} is not valid msgpack ({type(exc).__name__})") from None
     if not isinstance(doc, dict):
         raise ProtocolError(f"{what} must be a msgpack map")
-    if doc.get("protocol") != PROTOCOL_VERSION:
+    version = doc.get("protocol")
+    if isinstance(version, bool) or version != PROTOCOL_VERSION:
         raise ProtocolError(
             f"protocol version {doc.get('protocol')!r} not supported (this side speaks {PROTOCOL_VERSION})"
         )
@@ -170,8 +190,10 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
         raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
     rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
     seeds = _field(doc, "seeds", list)
-    if len(seeds) != shape[0] or not all(isinstance(s, int) and s >= 0 for s in seeds):
-        raise ProtocolError(f"seeds must be {shape[0]} non-negative integers, one per rule set")
+    if len(seeds) != shape[0] or not all(
+        isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63 for s in seeds
+    ):
+        raise ProtocolError(f"seeds must be {shape[0]} integers in [0, 2**63), one per rule set")
     try:
         maze = Maze.from_dict(_field(doc, "maze", dict), where="request maze")
         start = doc.get("start")
@@ -193,8 +215,8 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
         robot=robot,
         fuzzy=fuzzy,
         max_steps=max_steps,
-        trajectories=bool(doc.get("trajectories", True)),
-        request_id=str(doc.get("request_id", "")),
+        trajectories=_optional(doc, "trajectories", bool, True),
+        request_id=_optional(doc, "request_id", str, ""),
     )
 
 
@@ -240,42 +262,51 @@ def encode_reply(request_id: str, worker_id: str, outcomes: list[TrialResult | s
 
 
 def decode_reply(payload: bytes, n_candidates: int, max_bytes: int = 1 << 30) -> list[TrialResult | str]:
-    """Per candidate a TrialResult or the worker's error string."""
+    """Per candidate a TrialResult or the worker's error string; ProtocolError if malformed."""
     doc = _unpack(payload, max_bytes, "reply")
     results = doc.get("results")
     if not isinstance(results, list) or len(results) != n_candidates:
         raise ProtocolError(f"reply must carry {n_candidates} results")
     out: list[TrialResult | str] = []
-    for r in results:
-        if not r.get("ok"):
-            out.append(str(r.get("error", "unknown error")))
-            continue
-        trajectory = np.frombuffer(r["trajectory"], dtype="<f4").reshape(-1, 3).copy()
-        out.append(
-            TrialResult(
-                distance=float(r["distance"]),
-                fitness=float(r["fitness"]),
-                collided=bool(r["collided"]),
-                steps=int(r["steps"]),
-                activity=np.frombuffer(r["activity"], dtype="<f8").copy(),
-                trajectory=trajectory,
-                seed=int(r["seed"]),
+    try:
+        for r in results:
+            if not r["ok"]:
+                out.append(str(r.get("error", "unknown error")))
+                continue
+            steps = int(r["steps"])
+            trajectory = np.frombuffer(r["trajectory"], dtype="<f4").reshape(-1, 3).copy()
+            if len(trajectory) not in (0, steps):
+                raise ProtocolError(f"reply trajectory has {len(trajectory)} rows for {steps} steps")
+            out.append(
+                TrialResult(
+                    distance=float(r["distance"]),
+                    fitness=float(r["fitness"]),
+                    collided=bool(r["collided"]),
+                    steps=steps,
+                    activity=np.frombuffer(r["activity"], dtype="<f8").copy(),
+                    trajectory=trajectory,
+                    seed=int(r["seed"]),
+                )
             )
-        )
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ProtocolError(f"malformed result in reply ({type(exc).__name__}: {exc})") from None
     return out
 
 
-def encode_error(message: str) -> bytes:
-    """The payload of an error reply (zenoh reply_err) to a whole request."""
-    return msgpack.packb({"protocol": PROTOCOL_VERSION, "error": message}, use_bin_type=True)
+def encode_error(message: str, retry: bool = False) -> bytes:
+    """The payload of an error reply (zenoh reply_err) to a whole request.
+
+    retry: the request is fine but this worker cannot take it (it is shutting down): send it elsewhere.
+    """
+    return msgpack.packb({"protocol": PROTOCOL_VERSION, "error": message, "retry": retry}, use_bin_type=True)
 
 
-def decode_error(payload: bytes) -> str:
-    """The message of an error reply; zenoh's own errors (e.g. ``Timeout``) are plain text."""
+def decode_error(payload: bytes) -> tuple[str, bool]:
+    """(message, retry) of an error reply; zenoh's own errors (e.g. ``Timeout``) are plain text."""
     try:
         doc = msgpack.unpackb(payload, raw=False)
         if isinstance(doc, dict) and "error" in doc:
-            return str(doc["error"])
+            return str(doc["error"]), doc.get("retry") is True
     except Exception:
         pass
-    return payload.decode("utf-8", "replace")
+    return payload.decode("utf-8", "replace"), False

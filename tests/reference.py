@@ -35,8 +35,11 @@ def steer(rules: np.ndarray, distances: np.ndarray, cutoff: float = 0.01, grid: 
             continue
         mf = np.array([output_mf(t, int(rule[5])) for t in thetas])
         aggregate = np.maximum(aggregate, np.minimum(w, mf))
-    area = np.trapezoid(aggregate, thetas)
-    return 0.0 if area == 0 else float(np.trapezoid(aggregate * thetas, thetas) / area)
+    step = thetas[1] - thetas[0]
+    area = step * (aggregate.sum() - 0.5 * (aggregate[0] + aggregate[-1]))  # trapezoid rule
+    moment_terms = aggregate * thetas
+    moment = step * (moment_terms.sum() - 0.5 * (moment_terms[0] + moment_terms[-1]))
+    return 0.0 if area == 0 else float(moment / area)
 
 
 def ray_distance(maze, x: float, y: float, direction: float) -> float:

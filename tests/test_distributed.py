@@ -80,7 +80,8 @@ def worker_info(session, namespace, worker_id):
     return msgpack.unpackb(replies[0].ok.payload.to_bytes())
 
 
-def test_killed_worker_mid_run_and_late_joiner(tmp_path, router, namespace, workers, session):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["kill", "term"])
+def test_stopped_worker_mid_run_and_late_joiner(tmp_path, router, namespace, workers, session, sig):
     args = [
         "--algorithm",
         "pitt1",
@@ -112,8 +113,8 @@ def test_killed_worker_mid_run_and_late_joiner(tmp_path, router, namespace, work
     )
     for _ in range(3):
         assert coordinator.stdout.readline(), coordinator.stderr.read()
-    victim.send_signal(signal.SIGKILL)
-    victim.wait()
+    victim.send_signal(sig)
+    assert victim.wait(timeout=60) == (0 if sig == signal.SIGTERM else -signal.SIGKILL)
     (late,) = workers(1, wait=False)
     for _ in range(5):
         assert coordinator.stdout.readline(), coordinator.stderr.read()
@@ -202,7 +203,7 @@ def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, 
     for payload, message in cases:
         reply = query(session, namespace, worker_id, payload)
         assert reply.err is not None, message
-        assert message in decode_error(reply.err.payload.to_bytes())
+        assert message in decode_error(reply.err.payload.to_bytes())[0]
         ok = query(session, namespace, worker_id, good)
         outcomes = decode_reply(ok.ok.payload.to_bytes(), 3)
         assert [o.distance for o in outcomes] == [r.distance for r in expected]
@@ -217,6 +218,26 @@ def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, 
     assert proc.poll() is None
     info = worker_info(session, namespace, worker_id)
     assert info["errors"] == len(cases) and info["kind"] == "sim"
+
+
+def test_candidate_failing_on_every_worker_fails_the_run(tmp_path, router, namespace, workers):
+    first, second = workers(2, "--max-request-bytes", "100")
+    proc = animat(
+        "evolve",
+        *PITT1,
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--out",
+        tmp_path / "x",
+        check=False,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert "failed on every try" in proc.stderr and "exceeds the limit of 100 bytes" in proc.stderr
+    for p in (first, second):
+        assert p.args[p.args.index("--id") + 1] in proc.stderr  # every worker tried is named
 
 
 def test_workers_command_lists_live_workers(router, namespace, workers):

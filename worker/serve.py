@@ -5,7 +5,9 @@ second (so a coordinator that sees the token can reach the queryable). Queries
 arrive on zenoh's callback thread and are queued; the main thread evaluates
 them one by one (CPU-bound: more cores, more worker processes). A malformed
 request gets an error reply naming what is wrong, and the worker goes on. On
-stop the token goes first (no new work is sent), then the queued work is done.
+stop it finishes the requests that arrived before the stop, answers later ones
+with a retryable "shutting down" error (the coordinator sends them elsewhere
+at once), then withdraws its token and queryables.
 """
 
 from __future__ import annotations
@@ -65,6 +67,14 @@ class Worker:
             doc = {**self.info.__dict__, **self.stats, "queued": self._queries.qsize()}
             query.reply(query.key_expr, msgpack.packb(doc))
 
+    def _arrive(self, query: zenoh.Query) -> None:
+        self._queries.put((time.monotonic(), query))
+
+    def refuse(self, query: zenoh.Query) -> None:
+        """Send the request elsewhere: this worker is shutting down."""
+        with query:
+            query.reply_err(encode_error(f"worker {self.info.worker_id} is shutting down", retry=True))
+
     def handle(self, query: zenoh.Query) -> None:
         """Answer one evaluation query: a reply, or an error reply saying what is wrong."""
         with query:
@@ -73,6 +83,11 @@ class Worker:
             started = time.perf_counter()
             try:
                 req = decode_request(payload, self.max_request_bytes)
+                if len(req.rule_sets) > self.info.capacity:
+                    raise ValueError(
+                        f"request of {len(req.rule_sets)} candidates exceeds this worker's capacity "
+                        f"{self.info.capacity}"
+                    )
                 self.stats["busy"] = True
                 outcomes = self.backend.evaluate(req)
             except ValueError as exc:
@@ -92,23 +107,32 @@ class Worker:
 
     def serve(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
         ns, wid = self.namespace, self.info.worker_id
-        evaluations = self.session.declare_queryable(eval_key(ns, wid), self._queries.put)
+        evaluations = self.session.declare_queryable(eval_key(ns, wid), self._arrive)
         status = self.session.declare_queryable(info_key(ns, wid), self._reply_info)
         token = self.session.liveliness().declare_token(alive_key(ns, self.info))
         if ready is not None:
             ready.set()
+        stopped_at = None
         try:
-            while not stop.is_set():
+            while True:
+                if stopped_at is None and stop.is_set():
+                    stopped_at = time.monotonic()
                 try:
-                    self.handle(self._queries.get(timeout=0.2))
+                    arrived, query = self._queries.get(timeout=0.2)
                 except queue.Empty:
+                    if stopped_at is not None:
+                        break
                     continue
+                if stopped_at is None or arrived < stopped_at:
+                    self.handle(query)
+                else:
+                    self.refuse(query)
         finally:
             token.undeclare()
             evaluations.undeclare()
             while True:
                 try:
-                    self.handle(self._queries.get_nowait())
+                    self.refuse(self._queries.get_nowait()[1])
                 except queue.Empty:
                     break
             status.undeclare()

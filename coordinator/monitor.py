@@ -1,0 +1,141 @@
+"""``animat monitor``: follow live runs over zenoh, with the workers serving them.
+
+It asks each run for its history first (so joining late loses nothing), then
+follows the runs' generation and status keys. On a terminal it shows a live
+table; otherwise it prints one line per generation. With ``--run`` it exits
+when that run ends.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+
+import zenoh
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+
+from coordinator.launch import list_workers
+from shared.protocol import run_key
+
+
+def _line(record: dict) -> str:
+    return (
+        f"{record['run']}  gen {record['generation']:>4}  best {record['best']:7.3f}  "
+        f"mean {record['mean']:7.3f}  evaluations {record['evaluations']:>6}  "
+        f"collided {record['collided']:>3}" + ("  adequate" if record.get("adequate") else "")
+    )
+
+
+def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
+    runs = Table(title="generations", title_justify="left")
+    for col in ("run", "gen", "best", "mean", "worst", "evals", "collided", "adequate", "wall s"):
+        runs.add_column(col, justify="right")
+    for r in records[-15:]:
+        runs.add_row(
+            r["run"],
+            str(r["generation"]),
+            f"{r['best']:.3f}",
+            f"{r['mean']:.3f}",
+            f"{r['worst']:.3f}",
+            str(r["evaluations"]),
+            str(r["collided"]),
+            "yes" if r.get("adequate") else "",
+            f"{r['wall_time']:.2f}",
+        )
+    pool = Table(title="workers", title_justify="left")
+    for col in ("worker", "kind", "capacity", "host", "served", "busy"):
+        pool.add_column(col)
+    for w in workers:
+        pool.add_row(
+            w["worker_id"],
+            w["kind"],
+            str(w["capacity"]),
+            w["host"],
+            str(w.get("evaluations", "?")),
+            str(w.get("busy", "?")),
+        )
+    states = ", ".join(f"{k}: {v.get('state')}" for k, v in status.items()) or "no run seen yet"
+    return Group(runs, pool, states)
+
+
+def monitor(session: zenoh.Session, namespace: str, run: str | None) -> int:
+    run_id = run or "*"
+    events: queue.Queue = queue.Queue()
+    subs = [
+        session.declare_subscriber(
+            run_key(namespace, run_id, kind),
+            lambda s, k=kind: events.put((k, json.loads(s.payload.to_bytes()))),
+        )
+        for kind in ("generation", "status")
+    ]
+    records: dict[str, dict[int, dict]] = {}
+    shown: dict[str, int] = {}  # per run, the next generation to print
+    status: dict[str, dict] = {}
+
+    def fetch_history(run_pattern: str) -> None:
+        for reply in session.get(run_key(namespace, run_pattern, "history"), timeout=5):
+            if reply.ok is not None:
+                doc = json.loads(reply.ok.payload.to_bytes())
+                for record in doc["records"]:
+                    records.setdefault(doc["run"], {})[record["generation"]] = {"run": doc["run"], **record}
+
+    def flush(run_name: str) -> None:
+        """Print the run's records in order; a gap (records the subscription missed) asks the history."""
+        got = records.setdefault(run_name, {})
+        nxt = shown.get(run_name, 0)
+        if any(g > nxt for g in got) and nxt not in got:
+            fetch_history(run_name)
+            if nxt not in got:  # generations the run no longer holds (before a resume) are skipped
+                nxt = min(g for g in got if g > nxt)
+        while nxt in got:
+            if not live:
+                print(_line(got[nxt]), flush=True)
+            nxt += 1
+        shown[run_name] = nxt
+
+    live = sys.stdout.isatty()
+    console = Console()
+    fetch_history(run_id)
+    for name in list(records):
+        flush(name)
+    workers: list[dict] = []
+    last_poll = 0.0
+    with Live(console=console, auto_refresh=False) if live else _Null() as view:
+        while True:
+            try:
+                kind, doc = events.get(timeout=0.5)
+            except queue.Empty:
+                kind, doc = None, None
+            if kind == "generation":
+                records.setdefault(doc["run"], {})[doc["generation"]] = doc
+                flush(doc["run"])
+            elif kind == "status":
+                status[doc["run"]] = doc
+                flush(doc["run"])
+                if not live:
+                    print(f"{doc['run']}  {doc['state']}", flush=True)
+                if run is not None and doc["run"] == run and doc["state"] != "running":
+                    break
+            if live and time.monotonic() - last_poll > 2.0:
+                workers, last_poll = list_workers(session, namespace, timeout=1.0), time.monotonic()
+            if live:
+                rows = sorted(
+                    (r for run_records in records.values() for r in run_records.values()),
+                    key=lambda r: (r["run"], r["generation"]),
+                )
+                view.update(_table(rows, workers, status), refresh=True)
+    for sub in subs:
+        sub.undeclare()
+    return 0
+
+
+class _Null:
+    def __enter__(self) -> _Null:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass

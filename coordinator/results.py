@@ -1,0 +1,83 @@
+"""Reading what runs left behind: rule sets, their trials, and the settings they ran with."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coordinator import config as run_config
+from coordinator.config import RunConfig
+from coordinator.rundir import RunDirectory
+from shared.fuzzy import FuzzyController
+from shared.maze import Maze
+from shared.rules import load_rule_set
+from shared.sim import TrialResult
+
+
+@dataclass
+class SavedRuleSet:
+    """A rule set from a run (or a bare file), with its recorded trial when there is one."""
+
+    rules: np.ndarray
+    label: str
+    config: RunConfig | None
+    generation: int | None = None
+    trial: TrialResult | None = None
+
+
+def _run_config(run: Path) -> RunConfig | None:
+    return run_config.from_dict(RunDirectory(run).config()) if (run / "config.json").exists() else None
+
+
+def load_saved(source: str | Path, generation: str = "best") -> SavedRuleSet:
+    """A run directory (its ``best`` or generation ``G``), or a rule set JSON file.
+
+    A file inside a run directory (``best.json``, ``generations/0007.json``) brings the run's settings.
+    """
+    source = Path(source)
+    if source.is_dir():
+        if generation == "best":
+            path = source / "best.json"
+        elif generation.isdigit():
+            path = source / "generations" / f"{int(generation):04d}.json"
+        else:
+            raise ValueError(f"--generation must be 'best' or a generation number, got {generation!r}")
+        if not path.exists():
+            raise ValueError(f"{source}: no rule set for generation {generation} ({path.name} is missing)")
+        run = source
+    else:
+        path = source
+        run = source.parent.parent if source.parent.name == "generations" else source.parent
+    rules = load_rule_set(path)
+    doc = json.loads(path.read_text())
+    config = _run_config(run)
+    trial = None
+    if isinstance(doc, dict) and "trial" in doc:
+        t = doc["trial"]
+        trajectory = (
+            path.with_suffix(".npy") if path.name != "best.json" else path.parent / "best_trajectory.npy"
+        )
+        trial = TrialResult(
+            distance=t["distance"],
+            fitness=t["fitness"],
+            collided=t["collided"],
+            steps=t["steps"],
+            activity=np.array(t["activity"]),
+            trajectory=np.load(trajectory) if trajectory.exists() else np.zeros((0, 3), np.float32),
+            seed=t["seed"],
+        )
+    gen = doc.get("generation") if isinstance(doc, dict) else None
+    return SavedRuleSet(rules, str(path), config, gen, trial)
+
+
+def step_strengths(
+    controller: FuzzyController, maze: Maze, start: str | None, trajectory: np.ndarray, robot
+) -> np.ndarray:
+    """Firing strengths (steps, R) at each step of a recorded trajectory (noise-free sensing)."""
+    poses = np.vstack([[maze.start_pose(start)], trajectory[:-1].astype(float)])
+    ranges = maze.sense(poses[:, 0], poses[:, 1], poses[:, 2], robot.sensor_angles, robot.max_range)
+    strengths = controller.strengths(ranges)
+    return np.where(strengths >= controller.system.cutoff, strengths, 0.0)

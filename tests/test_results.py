@@ -1,0 +1,163 @@
+"""Looking at results: show, plot, rules, replay, export (FLL through pyfuzzylite), monitor."""
+
+import math
+import signal
+
+import fuzzylite as fl
+import matplotlib.image
+import numpy as np
+import pytest
+
+from coordinator.export import rule_words, steering_words, to_fcl, to_fll
+from shared.fuzzy import FuzzyController, FuzzySystem
+from shared.rules import random_rule_set, save_rule_set
+from tests.helpers import animat, spawn
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "small"
+    animat(
+        "evolve",
+        "--maze",
+        "warehouse",
+        "--generations",
+        3,
+        "--seed",
+        4,
+        "--in-process",
+        "--quiet",
+        "--out",
+        out,
+    )
+    return out
+
+
+def assert_image(path, min_px=300):
+    image = matplotlib.image.imread(path)
+    assert image.shape[0] >= min_px and image.shape[1] >= min_px
+    assert image[..., :3].std() > 0.05, "blank image"
+
+
+@pytest.mark.parametrize(
+    "extra", [[], ["--rays"], ["--activity"], ["--generation", "1", "--start", "closed"]]
+)
+def test_show_draws_the_trajectory(tmp_path, run, extra):
+    out = tmp_path / "show.png"
+    assert "wrote" in animat("show", run, *extra, "-o", out).stdout
+    assert_image(out)
+
+
+def test_show_writes_svg(tmp_path, run):
+    out = tmp_path / "show.svg"
+    animat("show", run, "-o", out)
+    assert out.read_text().lstrip().startswith("<?xml") and "<svg" in out.read_text()
+
+
+def test_plot_one_and_several_runs(tmp_path, run):
+    out = tmp_path / "fitness.png"
+    animat("plot", run, run, "-o", out)
+    assert_image(out)
+    proc = animat("plot", tmp_path, "-o", out, check=False)
+    assert proc.returncode == 2 and "no generations recorded" in proc.stderr
+
+
+def test_rules_in_words_name_the_right_mfs(tmp_path):
+    system = FuzzySystem()
+    words = rule_words(np.array([1, 2, 3, 1, 2, 13]), system)
+    assert words == (
+        "IF front IS near AND left45 IS medium AND left90 IS far AND right45 IS near AND right90 IS medium "
+        "THEN steer π/2 right"
+    )
+    assert steering_words(0.0) == "straight"
+    assert steering_words(-math.pi) == "steer π left"
+    assert steering_words(3 * math.pi / 8) == "steer 3π/8 right"
+    path = tmp_path / "rules.json"
+    save_rule_set(path, [[1, 2, 3, 1, 2, 13], [3, 3, 3, 3, 3, 9]])
+    out = animat("rules", path).stdout
+    assert "rule   0: IF front IS near AND left45 IS medium" in out and "THEN straight" in out
+
+
+def test_rules_of_a_run_most_active_first(run):
+    lines = [
+        line
+        for line in animat("rules", run, "--active-only").stdout.splitlines()
+        if "rule" in line and not line.startswith("#")
+    ]
+    activity = [float(line.split()[0]) for line in lines]
+    assert activity == sorted(activity, reverse=True) and all(a > 0 for a in activity)
+
+
+def test_replay_a_saved_rule_set_elsewhere(tmp_path, run):
+    out = tmp_path / "replay.png"
+    proc = animat("replay", run / "best.json", "--maze", "corridor", "--seed", 2, "-o", out)
+    assert proc.stdout.startswith("corridor/left: D=")
+    assert_image(out)
+
+
+def test_fll_round_trip_through_pyfuzzylite(tmp_path, run):
+    """fuzzylite's Centroid integrates by the midpoint rule (resolution 10000 in our FLL); animat's
+    centroid is exact. The residual is that quadrature error, about 2e-5 rad: tolerance 1e-4 rad.
+    The cut-off τ maps to fuzzylite's Threshold activation, so sub-τ rules agree too."""
+    rng = np.random.default_rng(8)
+    checked = steering = 0
+    rule_sets = [random_rule_set(rng, int(rng.integers(1, 60))) for _ in range(8)]
+    out = tmp_path / "best.fll"
+    animat("export", run, "--format", "fll", "-o", out)
+    rule_sets.append(np.array(__import__("json").loads((run / "best.json").read_text())["rules"]))
+    for rules in rule_sets:
+        text = out.read_text() if rules is rule_sets[-1] else to_fll(rules)
+        engine = fl.FllImporter().from_string(text)
+        ctl = FuzzyController(rules)
+        for d in rng.uniform(-0.5, 5.5, (60, 5)):
+            for variable, value in zip(engine.input_variables, d):
+                variable.value = float(value)
+            engine.process()
+            theirs = float(np.asarray(engine.output_variables[0].value).item())
+            ours = float(ctl.steer(d))
+            assert theirs == pytest.approx(ours, abs=1e-4)
+            checked += 1
+            steering += ours != 0
+    assert checked == 540 and steering > 200
+
+
+def test_fcl_carries_the_controller():
+    rules = np.array([[1, 2, 3, 1, 2, 13], [3, 3, 3, 3, 3, 1]])
+    text = to_fcl(rules)
+    assert text.startswith("FUNCTION_BLOCK animat") and text.rstrip().endswith("END_FUNCTION_BLOCK")
+    assert text.count("FUZZIFY ") == 5 + 1 and "DEFUZZIFY steer" in text
+    assert (
+        "AND : PROD;" in text and "ACT : MIN;" in text and "ACCU : MAX;" in text and "METHOD : COG;" in text
+    )
+    assert "RULE 1 : IF front IS near AND left45 IS medium AND left90 IS far" in text
+    assert "THEN steer IS mf13;" in text and "RULE 2 :" in text and "cut-off" in text
+    assert "TERM near := (0.000000, 1) (2.500000, 0);" in text
+
+
+def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
+    workers(1)
+    args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
+    coordinator = spawn("evolve", *args, "--json", "--out", tmp_path / "watched")
+    for _ in range(2):  # generations 0 and 1 are done before the monitor starts: it must ask for them
+        assert coordinator.stdout.readline(), coordinator.stderr.read()
+    monitor = spawn("monitor", "--run", "watched", "--connect", router, "--namespace", namespace)
+    lines = []
+    while len(lines) < 6:
+        line = monitor.stdout.readline()
+        assert line, monitor.stderr.read()
+        lines.append(line)
+    coordinator.send_signal(signal.SIGINT)
+    assert coordinator.wait(timeout=60) == 130
+    out, err = monitor.communicate(timeout=60)
+    assert monitor.returncode == 0, err
+    lines += out.splitlines()
+    generations = [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
+    assert generations == list(range(len(generations))), lines  # history then live: no gaps, no repeats
+    assert len(generations) >= 6 and lines[-1].strip() == "watched  stopped"
+
+
+def test_export_and_rules_errors(tmp_path):
+    proc = animat(
+        "export", tmp_path / "nothing.json", "--format", "fll", "-o", tmp_path / "x.fll", check=False
+    )
+    assert proc.returncode == 2 and "no such rule set file" in proc.stderr
