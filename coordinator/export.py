@@ -107,6 +107,18 @@ def to_fll(rules: np.ndarray, system: FuzzySystem | None = None, name: str = "an
     return "\n".join(lines) + "\n"
 
 
+def _fcl_points(centres: tuple[float, ...], k: int, digits: int) -> str:
+    """IEC 61131-7 points of partition MF k (0-based): shoulders at the ends, triangles between."""
+    left, peak, right = _shape(centres, k)
+    if k == 0:
+        points = [(peak, 1), (right, 0)]
+    elif k == len(centres) - 1:
+        points = [(left, 0), (peak, 1)]
+    else:
+        points = [(left, 0), (peak, 1), (right, 0)]
+    return " ".join(f"({x:.{digits}f}, {y})" for x, y in points)
+
+
 def to_fcl(rules: np.ndarray, system: FuzzySystem | None = None, name: str = "animat") -> str:
     """IEC 61131-7 FCL text of the controller (the cut-off τ is a comment: FCL cannot express it)."""
     system = system or FuzzySystem()
@@ -125,26 +137,10 @@ def to_fcl(rules: np.ndarray, system: FuzzySystem | None = None, name: str = "an
     ]
     for f in inputs:
         lines.append(f"FUZZIFY {f}")
-        for k, term in enumerate(in_names):
-            left, peak, right = _shape(ic, k)
-            if k == 0:
-                points = f"({peak:.6f}, 1) ({right:.6f}, 0)"
-            elif k == len(in_names) - 1:
-                points = f"({left:.6f}, 0) ({peak:.6f}, 1)"
-            else:
-                points = f"({left:.6f}, 0) ({peak:.6f}, 1) ({right:.6f}, 0)"
-            lines.append(f"    TERM {term} := {points};")
+        lines += [f"    TERM {term} := {_fcl_points(ic, k, 6)};" for k, term in enumerate(in_names)]
         lines += [f"    RANGE := ({ic[0]:.6f} .. {ic[-1]:.6f});", "END_FUZZIFY", ""]
     lines.append("DEFUZZIFY steer")
-    for k, term in enumerate(out_names):
-        left, peak, right = _shape(oc, k)
-        if k == 0:
-            points = f"({peak:.9f}, 1) ({right:.9f}, 0)"
-        elif k == len(out_names) - 1:
-            points = f"({left:.9f}, 0) ({peak:.9f}, 1)"
-        else:
-            points = f"({left:.9f}, 0) ({peak:.9f}, 1) ({right:.9f}, 0)"
-        lines.append(f"    TERM {term} := {points};")
+    lines += [f"    TERM {term} := {_fcl_points(oc, k, 9)};" for k, term in enumerate(out_names)]
     lines += [
         "    ACCU : MAX;",
         "    METHOD : COG;",

@@ -15,18 +15,12 @@ its one TrialResult in a list.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.operators import (
-    check_positive,
-    check_probability,
-    mutate,
-    rng_from_state,
-    rng_state,
-    roulette,
-)
+from coordinator.engine import Engine
+from coordinator.operators import check_positive, check_probability, mutate, roulette
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 
@@ -67,22 +61,22 @@ def crossover(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: floa
     return np.where(take_a | ~cross[:, None], a, b)
 
 
-class Mich1:
-    """The Mich1 engine: seeded, pure, no I/O."""
+class Mich1(Engine):
+    """The Mich1 engine: seeded, pure, no I/O. ``genes``: the one rule set, (rules, 6)."""
 
     name = "mich1"
+    config_class = Mich1Config
 
     def __init__(self, config: Mich1Config | None = None, seed: int = 0) -> None:
-        self.config = config or Mich1Config()
-        self.seed = seed
-        self.rng = np.random.default_rng(seed)
-        self.generation = 0
+        super().__init__(config, seed)
+
+    def initial_genes(self) -> np.ndarray:
         c = self.config
-        self.rule_set = random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs)
+        return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs)
 
     def ask(self) -> np.ndarray:
         """The single candidate of this generation: int64 (1, rules, 6)."""
-        return self.rule_set[None].copy()
+        return self.genes[None].copy()
 
     @staticmethod
     def rule_fitness(result: TrialResult) -> np.ndarray:
@@ -96,29 +90,10 @@ class Mich1:
             raise ValueError(f"mich1 expects 1 result, got {len(results)}")
         fitness = self.rule_fitness(results[0])
         order = np.argsort(-fitness, kind="stable")[: c.parents]
-        parents, parent_fitness = self.rule_set[order], fitness[order]
+        parents, parent_fitness = self.genes[order], fitness[order]
         n_children = c.rules - c.parents
         picks = roulette(self.rng, parent_fitness, (n_children, 2))
         children = crossover(self.rng, parents[picks[:, 0]], parents[picks[:, 1]], c.crossover)
         children = mutate(self.rng, children, c.mutation, c.n_input_mfs, c.n_output_mfs)
-        self.rule_set = np.concatenate([parents, children])
+        self.genes = np.concatenate([parents, children])
         self.generation += 1
-
-    def state(self) -> dict:
-        """Everything needed to resume, as plain msgpack-able data."""
-        return {
-            "algorithm": self.name,
-            "config": asdict(self.config),
-            "seed": self.seed,
-            "generation": self.generation,
-            "rng": rng_state(self.rng),
-            "rule_set": self.rule_set.tolist(),
-        }
-
-    @classmethod
-    def from_state(cls, state: dict) -> Mich1:
-        engine = cls(Mich1Config(**state["config"]), seed=state["seed"])
-        engine.generation = state["generation"]
-        engine.rng = rng_from_state(state["rng"])
-        engine.rule_set = np.array(state["rule_set"], dtype=np.int64)
-        return engine

@@ -6,8 +6,6 @@ they are given, in a fixed order, so a seeded engine is reproducible.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from shared.rules import N_SENSORS
@@ -50,17 +48,6 @@ def check_probability(name: str, value: float) -> None:
 def check_positive(name: str, value: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
-
-
-def rng_state(rng: np.random.Generator) -> str:
-    """The Generator's full state as a JSON string (its integers exceed msgpack's 64 bits)."""
-    return json.dumps(rng.bit_generator.state)
-
-
-def rng_from_state(state: str) -> np.random.Generator:
-    bit_generator = np.random.PCG64()
-    bit_generator.state = json.loads(state)
-    return np.random.Generator(bit_generator)
 
 
 def trial_seeds(run_seed: int, generation: int, n: int) -> np.ndarray:

@@ -13,18 +13,12 @@ generation, ``tell(results)`` takes their TrialResults in the same order.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.operators import (
-    check_positive,
-    check_probability,
-    mutate,
-    rng_from_state,
-    rng_state,
-    roulette,
-)
+from coordinator.engine import Engine
+from coordinator.operators import check_positive, check_probability, mutate, roulette
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, random_rule_set
 from shared.sim import TrialResult
 
@@ -62,24 +56,22 @@ def crossover(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: floa
     return np.where(take_a[..., None], a, b)
 
 
-class Pitt1:
-    """The Pitt1 engine: seeded, pure, no I/O."""
+class Pitt1(Engine):
+    """The Pitt1 engine: seeded, pure, no I/O. ``genes``: the population, (population, rules, 6)."""
 
     name = "pitt1"
+    config_class = Pitt1Config
 
     def __init__(self, config: Pitt1Config | None = None, seed: int = 0) -> None:
-        self.config = config or Pitt1Config()
-        self.seed = seed
-        self.rng = np.random.default_rng(seed)
-        self.generation = 0
+        super().__init__(config, seed)
+
+    def initial_genes(self) -> np.ndarray:
         c = self.config
-        self.population = random_rule_set(
-            self.rng, c.rules, c.n_input_mfs, c.n_output_mfs, size=(c.population,)
-        )
+        return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs, size=(c.population,))
 
     def ask(self) -> np.ndarray:
         """The candidates of this generation: int64 (population, rules, 6)."""
-        return self.population.copy()
+        return self.genes.copy()
 
     def tell(self, results: list[TrialResult]) -> None:
         """Take the candidates' trial results (same order) and breed the next generation."""
@@ -87,30 +79,11 @@ class Pitt1:
         if len(results) != c.population:
             raise ValueError(f"pitt1 expects {c.population} results, got {len(results)}")
         fitness = np.array([r.fitness for r in results])
-        pop = self.population
+        pop = self.genes
         n_children = c.population - 1
         parents = roulette(self.rng, fitness, (n_children, 2))
         children = crossover(self.rng, pop[parents[:, 0]], pop[parents[:, 1]], c.crossover)
         children = mutate(self.rng, children, c.mutation, c.n_input_mfs, c.n_output_mfs)
         elite = pop[int(np.argmax(fitness))]
-        self.population = np.concatenate([elite[None], children])
+        self.genes = np.concatenate([elite[None], children])
         self.generation += 1
-
-    def state(self) -> dict:
-        """Everything needed to resume, as plain msgpack-able data."""
-        return {
-            "algorithm": self.name,
-            "config": asdict(self.config),
-            "seed": self.seed,
-            "generation": self.generation,
-            "rng": rng_state(self.rng),
-            "population": self.population.tolist(),
-        }
-
-    @classmethod
-    def from_state(cls, state: dict) -> Pitt1:
-        engine = cls(Pitt1Config(**state["config"]), seed=state["seed"])
-        engine.generation = state["generation"]
-        engine.rng = rng_from_state(state["rng"])
-        engine.population = np.array(state["population"], dtype=np.int64)
-        return engine

@@ -1,0 +1,56 @@
+"""What Pitt1 and Mich1 share: a seeded generator, a generation count, the rules being evolved
+(``genes``, int64 MF ids), and their state as plain data for checkpoints."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+
+import numpy as np
+
+
+def rng_state(rng: np.random.Generator) -> str:
+    """The Generator's full state as a JSON string (its integers exceed msgpack's 64 bits)."""
+    return json.dumps(rng.bit_generator.state)
+
+
+def rng_from_state(state: str) -> np.random.Generator:
+    bit_generator = np.random.PCG64()
+    bit_generator.state = json.loads(state)
+    return np.random.Generator(bit_generator)
+
+
+class Engine:
+    """Base of the ask/tell engines; a subclass sets ``name``, ``config_class`` and ``initial_genes``."""
+
+    name = ""
+    config_class: type
+
+    def __init__(self, config=None, seed: int = 0) -> None:
+        self.config = config or self.config_class()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.generation = 0
+        self.genes = self.initial_genes()
+
+    def initial_genes(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def state(self) -> dict:
+        """Everything needed to resume, as plain msgpack-able data."""
+        return {
+            "algorithm": self.name,
+            "config": asdict(self.config),
+            "seed": self.seed,
+            "generation": self.generation,
+            "rng": rng_state(self.rng),
+            "genes": self.genes.tolist(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict):
+        engine = cls(cls.config_class(**state["config"]), seed=state["seed"])
+        engine.generation = state["generation"]
+        engine.rng = rng_from_state(state["rng"])
+        engine.genes = np.array(state["genes"], dtype=np.int64)
+        return engine
