@@ -3,6 +3,7 @@
 Usage: python benchmarks/engine.py [--generations N] [--algorithm pitt1|mich1]
 Prints total wall time and the share spent in the engine (ask + tell) versus
 the trials (run_trials); the engine should be well under 1 % of a generation.
+Both compiled kernels are loaded first (a one-off of ~0.1 s per process).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ def main() -> None:
     config = from_dict({"run": {"algorithm": args.algorithm, "maze": "corridor", "seed": 1}})
     evaluator = InProcessEvaluator(trial_spec(config))
     engine = config.make_engine()
-    evaluator.evaluate(engine.ask()[:1], trial_seeds(1, 0, 1))  # load the kernel first
+    warm = config.make_engine()  # load both compiled kernels (trials, breeding) before timing
+    warm.tell(evaluator.evaluate(warm.ask(), trial_seeds(1, 0, len(warm.ask()))))
     engine_s = trials_s = 0.0
     start = time.perf_counter()
     for generation in range(args.generations):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.engine import Engine
-from coordinator.operators import check_positive, check_probability, mutate, roulette
+from coordinator.operators import MUTATION_UNIFORMS, check_positive, check_probability, jit, mutate, pick
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 
@@ -45,20 +45,26 @@ class Mich1Config:
             raise ValueError(f"mich1.parents ({self.parents}) must be fewer than mich1.rules ({self.rules})")
 
 
-def crossover(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: float) -> np.ndarray:
-    """Children (n, 6) of parent rules a, b (n, 6).
+@jit
+def offspring(parents, fitness, u, crossover):
+    """Child rules (n, 6), before mutation, of parent rules (K, 6) with fitness (K,) >= 0.
 
-    With probability ``rate``: the inputs before a cut at a boundary between
-    input fields (1..4) from a, the other inputs from b, and the output from a
-    or b with equal probability; else a copy of a.
+    Per child: two roulette-wheel parent rules A and B; with probability
+    ``crossover`` the inputs before a cut at a boundary between input fields
+    (1..4) from A, the other inputs from B, and the output from A or B with
+    equal probability; else a copy of A. u: (n, 5) uniform draws in [0, 1).
     """
-    n = len(a)
-    cross = rng.random(n) < rate
-    cut = rng.integers(1, N_SENSORS, n)
-    output_from_a = rng.random(n) < 0.5
-    fields = np.arange(N_SENSORS + 1)[None, :]
-    take_a = np.where(fields < N_SENSORS, fields < cut[:, None], output_from_a[:, None])
-    return np.where(take_a | ~cross[:, None], a, b)
+    n = u.shape[0]
+    wheel = np.cumsum(fitness)
+    children = np.empty((n, parents.shape[1]), dtype=np.int64)
+    for i in range(n):
+        a, b = pick(wheel, u[i, 0]), pick(wheel, u[i, 1])
+        crossed = u[i, 2] < crossover
+        cut = 1 + min(int(u[i, 3] * (N_SENSORS - 1)), N_SENSORS - 2) if crossed else N_SENSORS
+        for f in range(N_SENSORS):
+            children[i, f] = parents[a if f < cut else b, f]
+        children[i, N_SENSORS] = parents[b if crossed and u[i, 4] >= 0.5 else a, N_SENSORS]
+    return children
 
 
 class Mich1(Engine):
@@ -92,8 +98,8 @@ class Mich1(Engine):
         order = np.argsort(-fitness, kind="stable")[: c.parents]
         parents, parent_fitness = self.genes[order], fitness[order]
         n_children = c.rules - c.parents
-        picks = roulette(self.rng, parent_fitness, (n_children, 2))
-        children = crossover(self.rng, parents[picks[:, 0]], parents[picks[:, 1]], c.crossover)
-        children = mutate(self.rng, children, c.mutation, c.n_input_mfs, c.n_output_mfs)
+        children = offspring(parents, parent_fitness, self.rng.random((n_children, 5)), c.crossover)
+        u = self.rng.random((n_children, MUTATION_UNIFORMS))
+        mutate(children, u, c.mutation, c.n_input_mfs, c.n_output_mfs)
         self.genes = np.concatenate([parents, children])
         self.generation += 1

@@ -1,43 +1,62 @@
-"""Genetic operators both engines share (paper Tables 2 and 3), and engine-state helpers.
+"""Genetic operators both engines share (paper Tables 2 and 3), and their checks.
 
-All functions are pure over numpy arrays and draw only from the Generator
-they are given, in a fixed order, so a seeded engine is reproducible.
+Each engine draws the uniform random numbers a generation needs with two
+``Generator.random`` calls (selection and crossover; mutation) and hands them to
+compiled loops that consume them in a fixed order, so a seeded engine is
+reproducible and its checkpoint (the Generator's state) resumes it exactly.
+(Dozens of small numpy calls per generation cost more than the breeding itself;
+and the loops take whole arrays, as numba reference-counts array arguments per call.)
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from shared.rules import N_SENSORS
 
+MUTATION_UNIFORMS = 5
+"""Uniform draws one rule's two-point mutation consumes."""
 
-def roulette(rng: np.random.Generator, fitness: np.ndarray, size: tuple[int, ...]) -> np.ndarray:
-    """Indices drawn with probability ∝ fitness (>= 0); all-zero fitness picks uniformly."""
-    fitness = np.asarray(fitness, dtype=float)
-    wheel = np.cumsum(fitness)
-    if wheel[-1] <= 0:
-        return rng.integers(0, len(fitness), size)
-    return np.searchsorted(wheel, rng.random(size) * wheel[-1], side="right").clip(max=len(fitness) - 1)
+jit = numba.njit(cache=True, nogil=True)
 
 
-def mutate(
-    rng: np.random.Generator, rules: np.ndarray, rate: float, n_input_mfs: int, n_output_mfs: int
-) -> np.ndarray:
-    """Two-point mutation of rules (..., 6), each point with probability ``rate`` per rule.
+@jit
+def pick(wheel, u):
+    """Roulette wheel: the index whose slice of the cumulative fitness ``wheel`` holds u·total.
+
+    u in [0, 1). All-zero fitness picks uniformly.
+    """
+    n = wheel.shape[0]
+    total = wheel[n - 1]
+    if total <= 0.0:
+        return min(int(u * n), n - 1)
+    x = u * total
+    lo, hi = 0, n - 1  # the first index whose cumulative fitness exceeds x
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if wheel[mid] > x:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@jit
+def mutate(rules, u, rate, n_input_mfs, n_output_mfs):
+    """Two-point mutation of every rule of ``rules`` (N, 6) in place, each point with p = ``rate``.
 
     Point 1: one randomly chosen input field gets a different random input MF id.
     Point 2: the output field gets a different random output MF id.
+    u: (N, MUTATION_UNIFORMS) uniform draws in [0, 1).
     """
-    out = rules.copy()
-    lead = rules.shape[:-1]
-    hit_input = np.nonzero(rng.random(lead) < rate)
-    hit_output = np.nonzero(rng.random(lead) < rate)
-    field = rng.integers(0, N_SENSORS, len(hit_input[0]))
-    where = (*hit_input, field)
-    out[where] = (out[where] - 1 + rng.integers(1, n_input_mfs, len(field))) % n_input_mfs + 1
-    where = (*hit_output, np.full(len(hit_output[0]), N_SENSORS))
-    out[where] = (out[where] - 1 + rng.integers(1, n_output_mfs, len(where[0]))) % n_output_mfs + 1
-    return out
+    for row in range(rules.shape[0]):
+        if u[row, 0] < rate:
+            field = min(int(u[row, 1] * N_SENSORS), N_SENSORS - 1)
+            rules[row, field] = (rules[row, field] + int(u[row, 2] * (n_input_mfs - 1))) % n_input_mfs + 1
+        if u[row, 3] < rate:
+            old = rules[row, N_SENSORS]
+            rules[row, N_SENSORS] = (old + int(u[row, 4] * (n_output_mfs - 1))) % n_output_mfs + 1
 
 
 def check_probability(name: str, value: float) -> None:

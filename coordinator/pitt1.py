@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coordinator.engine import Engine
-from coordinator.operators import check_positive, check_probability, mutate, roulette
+from coordinator.operators import MUTATION_UNIFORMS, check_positive, check_probability, jit, mutate, pick
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, random_rule_set
 from shared.sim import TrialResult
 
@@ -43,17 +43,27 @@ class Pitt1Config:
             raise ValueError(f"pitt1.population must be at least 2, got {self.population}")
 
 
-def crossover(rng: np.random.Generator, a: np.ndarray, b: np.ndarray, rate: float) -> np.ndarray:
-    """Children (n, R, 6) of parent rule sets a, b (n, R, 6).
+@jit
+def offspring(population, fitness, u, crossover):
+    """Children (n, R, 6), before mutation, of ``population`` (P, R, 6) with fitness (P,) >= 0.
 
-    With probability ``rate`` the head of a (rules before a cut 1..R-1) and the
-    tail of b; else a copy of a. Cuts fall only between whole rules.
+    Per child: two roulette-wheel parents A and B; with probability ``crossover``
+    the head of A (rules before a cut 1..R-1) and the tail of B, else a copy of A.
+    u: (n, 4) uniform draws in [0, 1).
     """
-    n, n_rules = a.shape[:2]
-    cross = rng.random(n) < rate
-    cut = rng.integers(1, n_rules, n) if n_rules > 1 else np.full(n, n_rules)
-    take_a = (np.arange(n_rules)[None, :] < cut[:, None]) | ~cross[:, None]
-    return np.where(take_a[..., None], a, b)
+    n, n_rules, n_fields = u.shape[0], population.shape[1], population.shape[2]
+    wheel = np.cumsum(fitness)
+    children = np.empty((n, n_rules, n_fields), dtype=np.int64)
+    for i in range(n):
+        a, b = pick(wheel, u[i, 0]), pick(wheel, u[i, 1])
+        cut = n_rules
+        if u[i, 2] < crossover and n_rules > 1:
+            cut = 1 + min(int(u[i, 3] * (n_rules - 1)), n_rules - 2)
+        for r in range(n_rules):
+            source = a if r < cut else b
+            for f in range(n_fields):
+                children[i, r, f] = population[source, r, f]
+    return children
 
 
 class Pitt1(Engine):
@@ -78,12 +88,11 @@ class Pitt1(Engine):
         c = self.config
         if len(results) != c.population:
             raise ValueError(f"pitt1 expects {c.population} results, got {len(results)}")
-        fitness = np.array([r.fitness for r in results])
-        pop = self.genes
+        fitness = np.fromiter((r.fitness for r in results), float, len(results))
         n_children = c.population - 1
-        parents = roulette(self.rng, fitness, (n_children, 2))
-        children = crossover(self.rng, pop[parents[:, 0]], pop[parents[:, 1]], c.crossover)
-        children = mutate(self.rng, children, c.mutation, c.n_input_mfs, c.n_output_mfs)
-        elite = pop[int(np.argmax(fitness))]
+        children = offspring(self.genes, fitness, self.rng.random((n_children, 4)), c.crossover)
+        u = self.rng.random((n_children * c.rules, MUTATION_UNIFORMS))
+        mutate(children.reshape(-1, children.shape[-1]), u, c.mutation, c.n_input_mfs, c.n_output_mfs)
+        elite = self.genes[int(np.argmax(fitness))]
         self.genes = np.concatenate([elite[None], children])
         self.generation += 1

@@ -4,7 +4,7 @@ import pytest
 
 from coordinator import mich1, pitt1
 from coordinator.mich1 import Mich1, Mich1Config
-from coordinator.operators import mutate, roulette, trial_seeds
+from coordinator.operators import MUTATION_UNIFORMS, mutate, trial_seeds
 from coordinator.pitt1 import Pitt1, Pitt1Config
 from shared.rules import random_rule_set, validate_rule_sets
 from shared.sim import TrialResult
@@ -25,60 +25,75 @@ def fake_results(fitness, n_rules=50, activity=None):
     ]
 
 
+def pitt1_children(population, fitness, n, crossover=0.9, seed=0):
+    u = np.random.default_rng(seed).random((n, 4))
+    return pitt1.offspring(population, np.asarray(fitness, float), u, crossover)
+
+
+def mich1_children(parents, fitness, n, crossover=0.9, seed=0):
+    u = np.random.default_rng(seed).random((n, 5))
+    return mich1.offspring(parents, np.asarray(fitness, float), u, crossover)
+
+
 def test_pitt1_crossover_cuts_only_between_whole_rules():
-    rng = np.random.default_rng(0)
-    n, n_rules = 5000, 50
-    a = np.ones((n, n_rules, 6), dtype=np.int64)
-    b = np.full((n, n_rules, 6), 2, dtype=np.int64)
-    children = pitt1.crossover(rng, a, b, rate=0.9)
-    from_a = children[..., 0] == 1
-    assert np.all(children == np.where(from_a[..., None], 1, 2))  # every rule is whole
-    head = from_a.sum(axis=1)
-    # the head of A then the tail of B: rules 0..cut-1 from A, the rest from B
-    assert np.all(from_a == (np.arange(n_rules)[None, :] < head[:, None]))
-    crossed = head < n_rules
-    assert abs(crossed.mean() - 0.9) < 0.015  # ~0.9: 5000 draws, sd 0.004
-    assert set(np.unique(head[crossed])) == set(range(1, n_rules))  # any rule boundary
+    n_rules = 50
+    population = np.stack([np.ones((n_rules, 6), np.int64), np.full((n_rules, 6), 2, np.int64)])
+    children = pitt1_children(population, [1.0, 1.0], 20000)
+    first = children[..., 0]
+    assert np.all(children == first[..., None])  # every rule comes whole from one parent
+    switches = (np.diff(first, axis=1) != 0).sum(axis=1)
+    assert switches.max() == 1  # the head of A then the tail of B: one cut at most
+    # a cut shows when crossover happens (p 0.9) between different parents (p 0.5): 0.45, sd 0.0035
+    assert abs((switches == 1).mean() - 0.45) < 0.015
+    cut = 1 + np.argmax(np.diff(first, axis=1) != 0, axis=1)
+    assert set(np.unique(cut[switches == 1])) == set(range(1, n_rules))  # at any rule boundary
 
 
 def test_mich1_crossover_cuts_between_inputs_and_takes_either_output():
-    rng = np.random.default_rng(1)
-    n = 20000
-    a = np.ones((n, 6), dtype=np.int64)
-    b = np.full((n, 6), 2, dtype=np.int64)
-    children = mich1.crossover(rng, a, b, rate=1.0)
-    inputs_from_a = children[:, :5] == 1
-    cut = inputs_from_a.sum(axis=1)
-    assert np.all(inputs_from_a == (np.arange(5)[None, :] < cut[:, None]))
+    parents = np.array([[1, 1, 1, 1, 1, 1], [2, 2, 2, 2, 2, 2]])
+    children = mich1_children(parents, [1.0, 1.0], 40000, crossover=1.0)
+    inputs = children[:, :5]
+    mixed = (inputs != inputs[:, :1]).any(axis=1)  # parents differed: A's inputs, then B's
+    assert abs(mixed.mean() - 0.5) < 0.015
+    a, b = inputs[mixed, 0], 3 - inputs[mixed, 0]
+    cut = (inputs[mixed] == a[:, None]).sum(axis=1)
+    assert np.all(inputs[mixed] == np.where(np.arange(5) < cut[:, None], a[:, None], b[:, None]))
     assert set(np.unique(cut)) == {1, 2, 3, 4}  # both parents give at least one input
-    output_from_a = (children[:, 5] == 1).mean()
-    assert abs(output_from_a - 0.5) < 0.015  # sd 0.0035 for 20000 draws
-    copies = mich1.crossover(rng, a, b, rate=0.0)
-    assert np.all(copies == 1)
+    output_from_a = (children[mixed, 5] == a).mean()
+    assert abs(output_from_a - 0.5) < 0.015  # ~20000 mixed children: sd 0.0035
+    assert np.all(mich1_children(parents, [1.0, 0.0], 100, crossover=0.0) == 1)  # copies of A
+
+
+def mutated(rules, rate, seed=0):
+    out = rules.copy()
+    mutate(out, np.random.default_rng(seed).random((len(out), MUTATION_UNIFORMS)), rate, 3, 17)
+    return out
 
 
 def test_mutation_rate_per_point_is_about_the_setting():
-    rng = np.random.default_rng(2)
-    rules = random_rule_set(rng, 200_000)
-    out = mutate(rng, rules, 0.01, 3, 17)
-    changed = out != rules
+    rules = random_rule_set(np.random.default_rng(2), 200_000)
+    changed = mutated(rules, 0.01) != rules
     inputs_changed = changed[:, :5].sum(axis=1)
     assert inputs_changed.max() == 1  # one input field at most per rule
     # binomial sd for 200k rules is 0.00022: tolerance 0.001 (4.5 sd)
     assert abs(inputs_changed.mean() - 0.01) < 0.001
     assert abs(changed[:, 5].mean() - 0.01) < 0.001
-    validate_rule_sets(out[None])  # still valid MF ids, and each change is to a different id
-    assert np.all(mutate(rng, rules[:1000], 0.0, 3, 17) == rules[:1000])
-    assert np.all(mutate(rng, rules[:1000], 1.0, 3, 17)[:, 5] != rules[:1000, 5])
+    assert set(np.unique(np.nonzero(changed[:, :5])[1])) == set(range(5))  # any input field
+    every = mutated(rules[:5000], 1.0)
+    validate_rule_sets(every[None])  # valid MF ids; a mutated field always gets a different id
+    assert np.all(every[:, 5] != rules[:5000, 5]) and np.all((every[:, :5] != rules[:5000, :5]).sum(1) == 1)
+    new_outputs = np.bincount(every[rules[:5000, 5] == 9, 5], minlength=18)[1:]
+    assert new_outputs[8] == 0 and np.delete(new_outputs, 8).min() > 0  # any of the 16 other outputs
+    assert np.array_equal(mutated(rules[:1000], 0.0), rules[:1000])
 
 
 def test_roulette_selection_is_proportional_to_fitness():
-    rng = np.random.default_rng(3)
-    picks = roulette(rng, np.array([1.0, 2.0, 3.0, 4.0, 0.0]), (200_000,))
-    share = np.bincount(picks, minlength=5) / len(picks)
+    marked = np.stack([np.column_stack([np.ones((3, 5), np.int64), np.full(3, k + 1)]) for k in range(5)])
+    children = pitt1_children(marked, [1.0, 2.0, 3.0, 4.0, 0.0], 100_000, crossover=0.0)
+    share = np.bincount(children[:, 0, 5] - 1, minlength=5) / len(children)
     np.testing.assert_allclose(share, [0.1, 0.2, 0.3, 0.4, 0.0], atol=0.005)
-    uniform = np.bincount(roulette(rng, np.zeros(4), (200_000,)), minlength=4) / 200_000
-    np.testing.assert_allclose(uniform, 0.25, atol=0.005)  # all-zero fitness: uniform
+    uniform = pitt1_children(marked[:4], np.zeros(4), 100_000, crossover=0.0)
+    np.testing.assert_allclose(np.bincount(uniform[:, 0, 5] - 1) / 100_000, 0.25, atol=0.006)
 
 
 def test_pitt1_elite_survives_unchanged_first_in_next_generation():
