@@ -95,7 +95,8 @@ def main() -> None:
             print(f"{batch or 'dflt':>5} {zen / n * 1e3:>13.1f} {mpt / n * 1e3:>10.1f} {zen / mpt:>6.2f}")
 
         one = gens[0][0][:1], gens[0][1][:1]
-        trial_ms = min(timed(lambda: _evaluate_local(spec, one)) for _ in range(20)) * 1e3
+        local = InProcessEvaluator(spec)
+        trial_ms = min(timed(lambda: local.evaluate(*one)) for _ in range(20)) * 1e3
         lat = sorted(timed(lambda: evaluator.evaluate(*one)) * 1e3 for _ in range(500))
         print(
             f"one-candidate query round trip: median {statistics.median(lat):.2f} ms, "
@@ -106,18 +107,6 @@ def main() -> None:
         pool.terminate()
         stop_processes(workers)
         session.close()
-
-
-def _evaluate_local(spec: TrialSpec, batch) -> None:
-    run_trials(
-        batch[0],
-        spec.maze,
-        spec.start,
-        batch[1],
-        robot=spec.robot,
-        fuzzy=spec.fuzzy,
-        max_steps=spec.max_steps,
-    )
 
 
 if __name__ == "__main__":

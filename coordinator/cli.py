@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -28,7 +29,7 @@ def _version() -> str:
 
 
 def _trial_title(label: str, maze: Maze, start: str | None, result, dt: float) -> str:
-    start = start or next(iter(maze.starts))
+    start = start or maze.default_start
     end = "collided" if result.collided else "no collision"
     return (
         f"{label}  {maze.name}/{start}\nfitness {result.fitness:.2f} m, D {result.distance:.2f} m, "
@@ -37,10 +38,14 @@ def _trial_title(label: str, maze: Maze, start: str | None, result, dt: float) -
 
 
 def cmd_trial(args: argparse.Namespace) -> int:
-    """``trial`` and ``replay``: run a rule set (or a random one) on any maze and start."""
+    """``trial`` and ``replay``: run a rule set (or a random one) on any maze and start.
+
+    A rule set saved by a run is replayed with that run's robot, fuzzy system and trial length.
+    """
     from coordinator.results import load_saved
 
     maze = Maze.resolve(args.maze)
+    settings: dict = {}
     if args.random:
         rules, label = (
             random_rule_set(np.random.default_rng(args.seed), args.rules),
@@ -49,15 +54,20 @@ def cmd_trial(args: argparse.Namespace) -> int:
     elif args.rule_set:
         saved = load_saved(args.rule_set)
         rules, label = saved.rules, saved.label
+        if saved.config is not None:
+            c = saved.config
+            settings = {"robot": c.robot, "fuzzy": c.fuzzy, "max_steps": c.trial.max_steps}
     else:
         raise ValueError("give a rule set file, or --random")
-    result = run_trial(rules, maze, start=args.start, seed=args.seed)
-    print(f"{maze.name}/{args.start or next(iter(maze.starts))}: {result.summary()}")
+    start = args.start or maze.default_start
+    result = run_trial(rules, maze, start=start, seed=args.seed, **settings)
+    print(f"{maze.name}/{start}: {result.summary(settings.get('robot'))}")
     if args.output:
         from coordinator.figures import save_trial_figure
 
-        title = _trial_title(label, maze, args.start, result, 0.1)
-        print(f"wrote {save_trial_figure(maze, args.start, result, args.output, title)}")
+        robot = settings.get("robot")
+        title = _trial_title(label, maze, start, result, robot.dt if robot else 0.1)
+        print(f"wrote {save_trial_figure(maze, start, result, args.output, title, robot)}")
     return 0
 
 
@@ -65,7 +75,6 @@ def cmd_show(args: argparse.Namespace) -> int:
     from coordinator.figures import save_trial_figure
     from coordinator.results import load_saved, step_strengths
     from shared.fuzzy import FuzzyController
-    from shared.sim import run_trial as rerun
 
     saved = load_saved(args.run, args.generation)
     if saved.config is None:
@@ -74,7 +83,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     start = args.start or c.run.start
     result = saved.trial
     if result is None or not len(result.trajectory) or args.start not in (None, c.run.start):
-        result = rerun(
+        result = run_trial(
             saved.rules,
             c.maze,
             start=start,
@@ -97,15 +106,15 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from coordinator.figures import save_fitness_figure
+    from coordinator.figures import fitness_labels, save_fitness_figure
     from coordinator.rundir import RunDirectory
 
     runs = {}
-    for run in args.runs:
+    for label, run in zip(fitness_labels(args.runs), args.runs):
         records = RunDirectory(run).records()
         if not records:
             raise ValueError(f"{run}: no generations recorded (is it a run directory?)")
-        runs[Path(run).name] = records
+        runs[label] = records
     print(f"wrote {save_fitness_figure(runs, args.output)}")
     return 0
 
@@ -170,6 +179,11 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     from coordinator.progress import GenerationProgress
     from coordinator.rundir import RunDirectory
 
+    _check_flags(
+        args,
+        positive=("workers", "batch_size", "timeout", "generations", "target_fitness"),
+        non_negative=("wait_workers", "wait_router", "seed"),
+    )
     if args.resume:
         run_dir = RunDirectory(args.resume)
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
@@ -191,7 +205,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         run_dir = RunDirectory(out)
         config, engine, totals = open_run(run_dir, config)
     s = config.run
-    start = s.start or next(iter(config.maze.starts))
+    start = s.start or config.maze.default_start
     stop = StopFlag()
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -205,18 +219,6 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                 f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
                 f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
             )
-            evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
-            if hasattr(evaluator, "session"):
-                from coordinator.dispatch import RunPublisher
-
-                about = {
-                    "algorithm": s.algorithm,
-                    "maze": config.maze.name,
-                    "start": start,
-                    "generations": s.generations,
-                }
-                run_id = run_id_for(run_dir.path.name)
-                publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
 
             def on_generation(record: dict) -> None:
                 progress(record)
@@ -224,8 +226,20 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     publisher.record(record)
 
             try:
+                evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
+                if hasattr(evaluator, "session"):
+                    from coordinator.dispatch import RunPublisher
+
+                    about = {
+                        "algorithm": s.algorithm,
+                        "maze": config.maze.name,
+                        "start": start,
+                        "generations": s.generations,
+                    }
+                    run_id = run_id_for(run_dir.path.name)
+                    publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
                 outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
-            except Interrupted:
+            except (Interrupted, zenoh_config.Stopped):
                 outcome = None
             except EvaluationError as exc:
                 if publisher is not None:
@@ -265,11 +279,21 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_flags(
+    args: argparse.Namespace, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = ()
+):
+    """Numeric flags out of range fail before any work, naming the flag."""
+    for name in positive + non_negative:
+        value = getattr(args, name, None)
+        if value is not None and (value <= 0 if name in positive else value < 0):
+            kind = "positive" if name in positive else "zero or more"
+            raise ValueError(f"--{name.replace('_', '-')} must be {kind}, got {value}")
+
+
 def cmd_worker(args: argparse.Namespace) -> int:
     from worker.run import run_worker
 
-    if args.capacity < 1:
-        raise ValueError(f"--capacity must be at least 1, got {args.capacity}")
+    _check_flags(args, positive=("capacity", "max_request_bytes"))
     return run_worker(args)
 
 
@@ -280,17 +304,15 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def _network_session(args: argparse.Namespace, what: str):
-    """A session on the network the flags name; with none, the local router tcp/127.0.0.1:7447."""
-    if not zenoh_config.uses_network(args):
-        args.connect = ["tcp/127.0.0.1:7447"]
-    return zenoh_config.open_session(zenoh_config.config_from_args(args), wait=5, what=what)
+    """A session on the network the flags name; with none, the local router."""
+    return zenoh_config.open_session(zenoh_config.config_or_local_router(args), wait=5, what=what)
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
     from coordinator.monitor import monitor
 
     with _network_session(args, "monitor") as session:
-        return monitor(session, args.namespace, args.run)
+        return monitor(session, args.namespace, args.run, args.give_up)
 
 
 def cmd_workers(args: argparse.Namespace) -> int:
@@ -370,6 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", help="worker id, unique in the namespace (default HOST-PID)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
     p.add_argument("--capacity", type=int, default=16, help="most candidates per request (default 16)")
+    p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     p.add_argument(
         "--max-request-bytes",
         type=int,
@@ -385,6 +408,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("monitor", help="follow live runs over zenoh: generations and workers")
     p.add_argument("--run", help="the run id (its directory name) to follow; exits when it ends")
+    p.add_argument(
+        "--give-up",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="with --run: exit 1 after S seconds with no news of the run (default 60)",
+    )
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_monitor)
@@ -445,6 +475,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "namespace", None) is not None:
             check_namespace(args.namespace)
         return args.func(args)
+    except BrokenPipeError:  # e.g. `animat rules RUN | head`: the reader left; not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (ValueError, OSError, EvaluationError) as exc:
         print(f"animat: error: {exc}", file=sys.stderr)
         return 2

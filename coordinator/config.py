@@ -42,6 +42,18 @@ class RunSettings:
     target_fitness: float | None = None
 
     def __post_init__(self) -> None:
+        for name, kinds, what in (
+            ("algorithm", str, "a string"),
+            ("maze", str, "a built-in maze name or a maze file path"),
+            ("start", (str, type(None)), "a start name"),
+            ("until_adequate", bool, "true or false"),
+        ):
+            if not isinstance(getattr(self, name), kinds):
+                raise ValueError(f"run.{name} must be {what}, got {getattr(self, name)!r}")
+        if self.target_fitness is not None and (
+            isinstance(self.target_fitness, bool) or not isinstance(self.target_fitness, (int, float))
+        ):
+            raise ValueError(f"run.target_fitness must be a number (m), got {self.target_fitness!r}")
         if self.algorithm not in ENGINES:
             raise ValueError(f"run.algorithm must be one of {', '.join(ENGINES)}, got {self.algorithm!r}")
         if self.generations is None:
@@ -113,6 +125,8 @@ def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
         if key not in known_sections:
             raise ValueError(f"unknown section [{key}] (known: {', '.join(sorted(known_sections))})")
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if not isinstance(doc.get("run", {}), dict):
+        raise ValueError("[run] must be a table of keys")
     run = _section(RunSettings, {"run": {**doc.get("run", {}), **given}}, "run")
     for name, (_, section_config) in ENGINES.items():
         if name in doc:

@@ -286,7 +286,7 @@ class ZenohEvaluator:
                 rule_sets=rule_sets[batch],
                 seeds=seeds[batch],
                 maze=s.maze,
-                start=s.start or next(iter(s.maze.starts)),
+                start=s.start or s.maze.default_start,
                 robot=s.robot,
                 fuzzy=s.fuzzy,
                 max_steps=s.max_steps,

@@ -119,6 +119,12 @@ def save_trial_figure(
     return _save(fig, path)
 
 
+def fitness_labels(runs: list[str]) -> list[str]:
+    """Legend labels for run directories: their names, or their paths where names repeat."""
+    names = [Path(run).name for run in runs]
+    return names if len(set(names)) == len(names) else [str(run) for run in runs]
+
+
 def save_fitness_figure(runs: dict[str, list[dict]], path: str | Path) -> Path:
     """Best / mean / worst fitness per generation and per fitness evaluation, one colour a run."""
     plt = _pyplot()

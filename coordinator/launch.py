@@ -34,7 +34,10 @@ def free_loopback_port() -> int:
 
 
 def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subprocess.Popen]:
-    """``n`` worker processes connecting to ``endpoint`` (client mode, loopback)."""
+    """``n`` worker processes connecting to ``endpoint`` (client mode, loopback).
+
+    They drain and exit when told (SIGTERM) or when their parent, the coordinator, dies.
+    """
     return [
         subprocess.Popen(
             [
@@ -48,9 +51,11 @@ def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subproces
                 namespace,
                 "--id",
                 f"local-{os.getpid()}-{i}",
+                "--exit-with-parent",
             ],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
+            start_new_session=True,  # a Ctrl-C reaches the coordinator only; it stops its workers
         )
         for i in range(n)
     ]
@@ -77,7 +82,7 @@ def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) 
     else:
         endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         config = zenoh_config.build_config("peer", listen=[endpoint])
-    session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator")
+    session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator", stop=stop)
     if not zenoh_config.uses_network(args):
         n = args.workers or os.cpu_count() or 1
         processes = start_local_workers(n, endpoint, args.namespace)
@@ -88,10 +93,12 @@ def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) 
         session.close()
 
     def stopped() -> bool:
+        if stop():
+            return True
         if processes and all(p.poll() is not None for p in processes):
             codes = ", ".join(str(p.returncode) for p in processes)
             raise EvaluationError(f"every local worker process exited (exit codes {codes})")
-        return stop()
+        return False
 
     return ZenohEvaluator(
         session,

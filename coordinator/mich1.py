@@ -73,9 +73,6 @@ class Mich1(Engine):
     name = "mich1"
     config_class = Mich1Config
 
-    def __init__(self, config: Mich1Config | None = None, seed: int = 0) -> None:
-        super().__init__(config, seed)
-
     def initial_genes(self) -> np.ndarray:
         c = self.config
         return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs)

@@ -62,14 +62,27 @@ def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
     return Group(runs, pool, states)
 
 
-def monitor(session: zenoh.Session, namespace: str, run: str | None) -> int:
+def _decode(payload: bytes) -> dict | None:
+    """A JSON record with a run name, or None for anything else published on the key."""
+    try:
+        doc = json.loads(payload)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return doc if isinstance(doc, dict) and isinstance(doc.get("run"), str) else None
+
+
+def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: float = 60.0) -> int:
+    """Follow runs; with ``run``, exit 0 when it ends, or 1 if nothing is heard of it for ``give_up`` s."""
     run_id = run or "*"
     events: queue.Queue = queue.Queue()
+
+    def on_sample(kind: str, sample: zenoh.Sample) -> None:
+        doc = _decode(sample.payload.to_bytes())
+        if doc is not None and (kind == "status" or "generation" in doc):
+            events.put((kind, doc))
+
     subs = [
-        session.declare_subscriber(
-            run_key(namespace, run_id, kind),
-            lambda s, k=kind: events.put((k, json.loads(s.payload.to_bytes()))),
-        )
+        session.declare_subscriber(run_key(namespace, run_id, kind), lambda s, k=kind: on_sample(k, s))
         for kind in ("generation", "status")
     ]
     records: dict[str, dict[int, dict]] = {}
@@ -78,9 +91,9 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None) -> int:
 
     def fetch_history(run_pattern: str) -> None:
         for reply in session.get(run_key(namespace, run_pattern, "history"), timeout=5):
-            if reply.ok is not None:
-                doc = json.loads(reply.ok.payload.to_bytes())
-                for record in doc["records"]:
+            doc = _decode(reply.ok.payload.to_bytes()) if reply.ok is not None else None
+            for record in doc.get("records", []) if doc else []:
+                if isinstance(record, dict) and "generation" in record:
                     records.setdefault(doc["run"], {})[record["generation"]] = {"run": doc["run"], **record}
 
     def flush(run_name: str) -> None:
@@ -104,12 +117,19 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None) -> int:
         flush(name)
     workers: list[dict] = []
     last_poll = 0.0
+    last_heard = time.monotonic()
+    code = 0
     with Live(console=console, auto_refresh=False) if live else _Null() as view:
         while True:
             try:
                 kind, doc = events.get(timeout=0.5)
+                last_heard = time.monotonic()
             except queue.Empty:
                 kind, doc = None, None
+                if run is not None and time.monotonic() - last_heard > give_up:
+                    print(f"animat: monitor: nothing heard of run {run!r} for {give_up:g} s", file=sys.stderr)
+                    code = 1
+                    break
             if kind == "generation":
                 records.setdefault(doc["run"], {})[doc["generation"]] = doc
                 flush(doc["run"])
@@ -130,7 +150,7 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None) -> int:
                 view.update(_table(rows, workers, status), refresh=True)
     for sub in subs:
         sub.undeclare()
-    return 0
+    return code
 
 
 class _Null:

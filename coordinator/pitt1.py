@@ -72,9 +72,6 @@ class Pitt1(Engine):
     name = "pitt1"
     config_class = Pitt1Config
 
-    def __init__(self, config: Pitt1Config | None = None, seed: int = 0) -> None:
-        super().__init__(config, seed)
-
     def initial_genes(self) -> np.ndarray:
         c = self.config
         return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs, size=(c.population,))

@@ -11,7 +11,7 @@ import numpy as np
 from coordinator import config as run_config
 from coordinator.config import RunConfig
 from coordinator.rundir import RunDirectory
-from shared.fuzzy import FuzzyController
+from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.maze import Maze
 from shared.rules import load_rule_set
 from shared.sim import TrialResult
@@ -51,24 +51,28 @@ def load_saved(source: str | Path, generation: str = "best") -> SavedRuleSet:
     else:
         path = source
         run = source.parent.parent if source.parent.name == "generations" else source.parent
-    rules = load_rule_set(path)
-    doc = json.loads(path.read_text())
     config = _run_config(run)
+    fuzzy = config.fuzzy if config is not None else FuzzySystem()
+    rules = load_rule_set(path, fuzzy.n_input_mfs, fuzzy.n_output_mfs)
+    doc = json.loads(path.read_text())
     trial = None
     if isinstance(doc, dict) and "trial" in doc:
         t = doc["trial"]
         trajectory = (
             path.with_suffix(".npy") if path.name != "best.json" else path.parent / "best_trajectory.npy"
         )
-        trial = TrialResult(
-            distance=t["distance"],
-            fitness=t["fitness"],
-            collided=t["collided"],
-            steps=t["steps"],
-            activity=np.array(t["activity"]),
-            trajectory=np.load(trajectory) if trajectory.exists() else np.zeros((0, 3), np.float32),
-            seed=t["seed"],
-        )
+        try:
+            trial = TrialResult(
+                distance=float(t["distance"]),
+                fitness=float(t["fitness"]),
+                collided=bool(t["collided"]),
+                steps=int(t["steps"]),
+                activity=np.array(t["activity"], dtype=float),
+                trajectory=np.load(trajectory) if trajectory.exists() else np.zeros((0, 3), np.float32),
+                seed=int(t["seed"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: malformed 'trial' ({type(exc).__name__}: {exc})") from None
     gen = doc.get("generation") if isinstance(doc, dict) else None
     return SavedRuleSet(rules, str(path), config, gen, trial)
 

@@ -10,8 +10,11 @@ Layout::
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
 
-Every file is written to a temporary name, fsynced and renamed, so a crash
-leaves either the old or the new version, never a torn one.
+Every file but generations.jsonl is written to a temporary name, fsynced and
+renamed, so a crash leaves the old or the new version, never a torn one;
+generations.jsonl is appended and fsynced a line at a time, and a torn last
+line is dropped on reading (the checkpoint, not the log, decides where a
+resumed run continues).
 """
 
 from __future__ import annotations
@@ -92,10 +95,18 @@ class RunDirectory:
             raise ValueError(f"{self.path}: not a run directory (no config.json)") from None
 
     def records(self) -> list[dict]:
-        """The generation records written so far."""
+        """The generation records written so far (a torn last line, from a crash mid-append, is dropped)."""
         if not self.generations_path.exists():
             return []
-        return [json.loads(line) for line in self.generations_path.read_text().splitlines() if line]
+        lines = [line for line in self.generations_path.read_text().splitlines() if line]
+        records = []
+        for i, line in enumerate(lines):
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:
+                if i < len(lines) - 1:
+                    raise ValueError(f"{self.generations_path}: line {i + 1} is not JSON") from None
+        return records
 
     def append_record(self, record: dict) -> None:
         with open(self.generations_path, "a") as f:

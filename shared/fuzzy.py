@@ -53,13 +53,6 @@ class FuzzySystem:
         """Memberships of distances (...) in m -> (..., n_input_mfs); each row sums to 1."""
         return _memberships(distances, self.input_centres)
 
-    def output_memberships(self, theta: np.ndarray) -> np.ndarray:
-        """Memberships of angles (...) in rad -> (..., n_output_mfs); 0 outside the range."""
-        theta = np.asarray(theta, dtype=float)
-        c = self.output_centres
-        inside = (theta >= c[0]) & (theta <= c[-1])
-        return np.where(inside[..., None], _memberships(theta, c), 0.0)
-
     def centroid(self, output_strengths: np.ndarray) -> np.ndarray:
         """θ (...) in rad: centroid of the output MFs clipped at strengths (..., K) and max-ed."""
         w = np.asarray(output_strengths, dtype=float)

@@ -105,6 +105,8 @@ class Maze:
             raise MazeError(where, f"unknown field {sorted(unknown)[0]!r}")
         if not isinstance(doc["starts"], dict):
             raise MazeError(where, "'starts' must map names to [x, y, heading]")
+        if not isinstance(doc.get("obstacles", []), list):
+            raise MazeError(where, "'obstacles' must be a list of [x0, y0, x1, y1]")
         return cls(
             size=doc["size"],
             obstacles=tuple(doc.get("obstacles", ())),
@@ -165,6 +167,11 @@ class Maze:
     def diagonal(self) -> float:
         """Length of the maze's diagonal, m."""
         return math.hypot(*self.size)
+
+    @property
+    def default_start(self) -> str:
+        """The name of the first start, used when none is given."""
+        return next(iter(self.starts))
 
     def start_pose(self, start: str | None = None) -> tuple[float, float, float]:
         """The named start pose (x, y, heading); None gives the first (default) start."""

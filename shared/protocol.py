@@ -225,7 +225,7 @@ def check_candidate(req: Request, index: int) -> str | None:
     try:
         validate_rule_set(req.rule_sets[index], req.fuzzy.n_input_mfs, req.fuzzy.n_output_mfs)
     except ValueError as exc:
-        return f"rule set {index}: {exc}"
+        return f"invalid rule set: {exc}"
     return None
 
 

@@ -71,7 +71,9 @@ def save_rule_set(path: str | Path, rules: np.ndarray, **meta: object) -> None:
     Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
 
-def load_rule_set(path: str | Path) -> np.ndarray:
+def load_rule_set(
+    path: str | Path, n_input_mfs: int = N_INPUT_MFS, n_output_mfs: int = N_OUTPUT_MFS
+) -> np.ndarray:
     """Read a rule set JSON file (as written by :func:`save_rule_set`, or a bare list of rules)."""
     path = Path(path)
     try:
@@ -84,6 +86,6 @@ def load_rule_set(path: str | Path) -> np.ndarray:
     if rules is None:
         raise ValueError(f"{path}: missing field 'rules'")
     try:
-        return validate_rule_set(np.asarray(rules))
+        return validate_rule_set(np.asarray(rules), n_input_mfs, n_output_mfs)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None

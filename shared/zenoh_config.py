@@ -48,9 +48,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+LOCAL_ROUTER = "tcp/127.0.0.1:7447"
+"""Where a worker, ``animat workers`` and ``animat monitor`` look when given no zenoh flags."""
+
+
 def uses_network(args: argparse.Namespace) -> bool:
     """Whether the user pointed this process at a zenoh network (else: the embedded default)."""
     return bool(args.connect or args.listen or args.zenoh_config or args.scout or args.mode)
+
+
+def config_or_local_router(args: argparse.Namespace) -> zenoh.Config:
+    """The network the flags name; with none, a client of the local router :data:`LOCAL_ROUTER`."""
+    if not uses_network(args):
+        return build_config(connect=[LOCAL_ROUTER], extra=args.cfg)
+    return config_from_args(args)
 
 
 def build_config(
@@ -96,8 +107,17 @@ def config_from_args(args: argparse.Namespace, mode: str | None = None) -> zenoh
     return build_config(args.mode or mode, args.connect, args.listen, args.zenoh_config, args.scout, args.cfg)
 
 
-def open_session(config: zenoh.Config, wait: float | None = None, what: str = "zenoh") -> zenoh.Session:
-    """Open a session, retrying while the router is not up (for ``wait`` s; None: forever)."""
+class Stopped(Exception):
+    """Asked to stop (a signal) while waiting for the router."""
+
+
+def open_session(
+    config: zenoh.Config, wait: float | None = None, what: str = "zenoh", stop=lambda: False
+) -> zenoh.Session:
+    """Open a session, retrying while the router is not up (for ``wait`` s; None: forever).
+
+    Raises Stopped as soon as ``stop()`` is true while waiting.
+    """
     zenoh.init_log_from_env_or("error")
     deadline = None if wait is None else time.monotonic() + wait
     delay, last_said = 0.1, 0.0
@@ -105,6 +125,8 @@ def open_session(config: zenoh.Config, wait: float | None = None, what: str = "z
         try:
             return zenoh.open(config)
         except zenoh.ZError as exc:
+            if stop():
+                raise Stopped() from None
             now = time.monotonic()
             if deadline is not None and now >= deadline:
                 raise ValueError(f"{what}: cannot open a zenoh session ({exc})") from None

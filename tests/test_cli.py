@@ -1,20 +1,9 @@
-import subprocess
-import sys
-
 import matplotlib.image
 import numpy as np
 import pytest
 
 from shared.rules import random_rule_set, save_rule_set
-
-
-def animat(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, "-m", "coordinator.cli", *args], capture_output=True, text=True, timeout=120
-    )
-    if check:
-        assert proc.returncode == 0, proc.stderr
-    return proc
+from tests.helpers import animat
 
 
 def test_version():

@@ -1,12 +1,17 @@
 """Distributed evaluation with real processes and real zenoh on loopback (no mocks)."""
 
+import itertools
 import json
+import os
 import signal
+import subprocess
+import time
 
 import msgpack
 import numpy as np
 import pytest
 
+from coordinator.launch import stop_processes
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.protocol import (
@@ -213,7 +218,7 @@ def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, 
     out_of_range[1, 4, 2] = 9
     reply = query(session, namespace, worker_id, encode_request(good_request(out_of_range)))
     outcomes = decode_reply(reply.ok.payload.to_bytes(), 3)
-    assert outcomes[1] == "rule set 1: rule 4, field left90: MF id 9 out of range 1..3"
+    assert outcomes[1] == "invalid rule set: rule 4, field left90: MF id 9 out of range 1..3"
     assert outcomes[0].distance == expected[0].distance and outcomes[2].distance == expected[2].distance
     assert proc.poll() is None
     info = worker_info(session, namespace, worker_id)
@@ -260,10 +265,28 @@ def test_generation_records_are_published_on_the_run_key(tmp_path, router, names
     assert str(received[0].key_expr) == f"{namespace}/run/published/generation"
 
 
-def test_sigterm_drains_then_exits(router, namespace, workers, session):
+def test_sigterm_finishes_queued_work_then_exits(namespace, workers, session):
     (proc,) = workers(1)
+    worker_id = proc.args[proc.args.index("--id") + 1]
+    combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
+    circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
+    open_maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
+    long = good_request(np.stack([circling] * 8))
+    long.maze, long.max_steps = open_maze, 50_000
+    first = session.get(eval_key(namespace, worker_id), payload=encode_request(long), timeout=120)
+    while not worker_info(session, namespace, worker_id)["busy"]:
+        pass
+    queued = session.get(
+        eval_key(namespace, worker_id), payload=encode_request(good_request(circling[None])), timeout=120
+    )
+    while worker_info(session, namespace, worker_id)["queued"] < 1:
+        pass
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=30) == 0
+    for replies, n in ((first, 8), (queued, 1)):  # both arrived before the stop: both are answered
+        (reply,) = list(replies)
+        assert reply.ok is not None, decode_error(reply.err.payload.to_bytes())
+        assert len(decode_reply(reply.ok.payload.to_bytes(), n)) == n
+    assert proc.wait(timeout=60) == 0
     assert not [r for r in session.liveliness().get(f"{namespace}/alive/**", timeout=1) if r.ok]
 
 
@@ -290,3 +313,53 @@ def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
     proc = animat("evolve", *args, "--workers", "2", "--out", tmp_path / "embedded")
     assert "started 2 local worker processes on tcp/127.0.0.1:" in proc.stderr
     assert fitness_columns(tmp_path / "embedded") == in_process(tmp_path, args, "local")
+
+
+def test_worker_waiting_for_a_router_stops_on_sigterm():
+    from coordinator.launch import free_loopback_port
+
+    proc = spawn("worker", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}")  # no router there
+    try:
+        time.sleep(2.0)
+        assert proc.poll() is None  # still waiting for the router
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        stop_processes([proc])
+
+
+def test_local_workers_exit_when_the_coordinator_dies(tmp_path):
+    coordinator = spawn(
+        "evolve",
+        "--maze",
+        "warehouse",
+        "--generations",
+        "500",
+        "--workers",
+        "1",
+        "--json",
+        "--out",
+        tmp_path / "run",
+    )
+    try:
+        assert coordinator.stdout.readline(), coordinator.stderr.read()
+        children = subprocess.run(["pgrep", "-P", str(coordinator.pid)], capture_output=True, text=True)
+        pids = [int(p) for p in children.stdout.split()]
+        assert pids, "no local worker found"
+        coordinator.send_signal(signal.SIGKILL)
+        coordinator.wait()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(
+            os.path.exists(f"/proc/{p}") and not _zombie(p) for p in pids
+        ):
+            time.sleep(0.2)
+        assert not any(os.path.exists(f"/proc/{p}") and not _zombie(p) for p in pids), "a worker outlived it"
+    finally:
+        stop_processes([coordinator])
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return open(f"/proc/{pid}/stat").read().split(")")[1].split()[0] == "Z"
+    except OSError:
+        return False

@@ -244,6 +244,10 @@ def test_mich1_improves_its_best_fitness_over_30_generations():
         ("[colour]\nx = 1\n", r"unknown section \[colour\]"),
         ("[robot]\nspeed = -1.0\n", "robot speed must be positive"),
         ("nonsense", "not valid TOML"),
+        ("run = 3\n", r"\[run\] must be a table"),
+        ("[run]\ntarget_fitness = 'far'\n", "run.target_fitness must be a number"),
+        ("[run]\nmaze = 3\n", "run.maze must be a built-in maze name or a maze file path"),
+        ("[mich1]\nparentz = 3\n", "unknown key mich1.parentz"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path, toml, message):
@@ -263,3 +267,18 @@ def test_missing_config_and_existing_run_directory(tmp_path):
     animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", "--quiet")
     proc = animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", check=False)
     assert proc.returncode == 2 and "already holds a run" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "flag, message",
+    [
+        (["--workers", "-1"], "--workers must be positive"),
+        (["--batch-size", "0"], "--batch-size must be positive"),
+        (["--timeout", "0"], "--timeout must be positive"),
+        (["--wait-workers", "-5"], "--wait-workers must be zero or more"),
+    ],
+)
+def test_bad_numeric_flags_fail_at_once(tmp_path, flag, message):
+    proc = animat("evolve", *flag, "--out", tmp_path / "run", check=False, timeout=60)
+    assert proc.returncode == 2 and message in proc.stderr
+    assert not (tmp_path / "run").exists()

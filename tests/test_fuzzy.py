@@ -21,14 +21,6 @@ def test_input_memberships_sum_to_one_and_match_spec():
     np.testing.assert_allclose(mu, expected, atol=1e-12)
 
 
-def test_output_memberships_are_triangles_of_half_width_pi_over_8():
-    theta = np.linspace(-math.pi, math.pi, 1001)
-    mu = SYSTEM.output_memberships(theta)
-    expected = np.array([[reference.output_mf(t, k) for k in range(1, 18)] for t in theta])
-    np.testing.assert_allclose(mu, expected, atol=1e-12)
-    assert np.all(SYSTEM.output_memberships(np.array([-4.0, 4.0])) == 0)
-
-
 @pytest.mark.parametrize("k", range(1, 18))
 def test_single_fully_fired_rule_gives_its_mf_centre(k):
     w = np.zeros(17)

@@ -92,6 +92,7 @@ GOOD = {"size": [4, 4], "obstacles": [[1, 1, 2, 2]], "starts": {"s": [0.5, 0.5, 
         ({"starts": {"s": [1, "x", 0]}}, "start 's' must be 3 numbers"),
         ({"size": [4, -1]}, "size must be positive"),
         ({"colour": "red"}, "unknown field 'colour'"),
+        ({"obstacles": 5}, "'obstacles' must be a list"),
     ],
 )
 def test_bad_maze_files_give_one_line_errors(tmp_path, change, message):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from coordinator.export import rule_words, steering_words, to_fcl, to_fll
+from coordinator.launch import stop_processes
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.rules import random_rule_set, save_rule_set
 from tests.helpers import animat, spawn
@@ -56,7 +57,15 @@ def test_show_writes_svg(tmp_path, run):
 
 def test_plot_one_and_several_runs(tmp_path, run):
     out = tmp_path / "fitness.png"
-    animat("plot", run, run, "-o", out)
+    animat("plot", run, "-o", out)
+    assert_image(out)
+    other = tmp_path / "elsewhere" / run.name  # same directory name, a different run
+    animat("evolve", "--algorithm", "mich1", "--generations", 5, "--in-process", "--quiet", "--out", other)
+    from coordinator.figures import fitness_labels
+
+    assert fitness_labels([str(run), str(other)]) == [str(run), str(other)]
+    assert fitness_labels([str(run), str(tmp_path / "x")]) == [run.name, "x"]
+    animat("plot", run, other, "-o", out)
     assert_image(out)
     proc = animat("plot", tmp_path, "-o", out, check=False)
     assert proc.returncode == 2 and "no generations recorded" in proc.stderr
@@ -138,18 +147,22 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     workers(1)
     args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
     coordinator = spawn("evolve", *args, "--json", "--out", tmp_path / "watched")
-    for _ in range(2):  # generations 0 and 1 are done before the monitor starts: it must ask for them
-        assert coordinator.stdout.readline(), coordinator.stderr.read()
-    monitor = spawn("monitor", "--run", "watched", "--connect", router, "--namespace", namespace)
-    lines = []
-    while len(lines) < 6:
-        line = monitor.stdout.readline()
-        assert line, monitor.stderr.read()
-        lines.append(line)
-    coordinator.send_signal(signal.SIGINT)
-    assert coordinator.wait(timeout=60) == 130
-    out, err = monitor.communicate(timeout=60)
-    assert monitor.returncode == 0, err
+    monitor = None
+    try:
+        for _ in range(2):  # generations 0 and 1 are done before the monitor starts: it must ask for them
+            assert coordinator.stdout.readline(), coordinator.stderr.read()
+        monitor = spawn("monitor", "--run", "watched", "--connect", router, "--namespace", namespace)
+        lines = []
+        while len(lines) < 6:
+            line = monitor.stdout.readline()
+            assert line, monitor.stderr.read()
+            lines.append(line)
+        coordinator.send_signal(signal.SIGINT)
+        assert coordinator.wait(timeout=60) == 130
+        out, err = monitor.communicate(timeout=60)
+        assert monitor.returncode == 0, err
+    finally:
+        stop_processes([p for p in (coordinator, monitor) if p is not None])
     lines += out.splitlines()
     generations = [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
     assert generations == list(range(len(generations))), lines  # history then live: no gaps, no repeats
@@ -161,3 +174,15 @@ def test_export_and_rules_errors(tmp_path):
         "export", tmp_path / "nothing.json", "--format", "fll", "-o", tmp_path / "x.fll", check=False
     )
     assert proc.returncode == 2 and "no such rule set file" in proc.stderr
+
+
+def test_results_of_a_run_with_four_input_mfs(tmp_path):
+    config = tmp_path / "four.toml"
+    config.write_text("[fuzzy]\ninput_centres = [0.0, 1.0, 2.5, 5.0]\n[pitt1]\nn_input_mfs = 4\n")
+    run = tmp_path / "four"
+    animat("evolve", "--config", config, "--generations", 2, "--in-process", "--quiet", "--out", run)
+    assert "IS mf" in animat("rules", run).stdout  # four input MFs have no near/medium/far names
+    animat("show", run, "-o", tmp_path / "four.png")
+    animat("export", run, "--format", "fll", "-o", tmp_path / "four.fll")
+    assert "term: mf4 Ramp" in (tmp_path / "four.fll").read_text()
+    assert animat("replay", run / "best.json", "--maze", "corridor", "-o", tmp_path / "r.png").returncode == 0

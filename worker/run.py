@@ -23,9 +23,20 @@ def run_worker(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    if not zenoh_config.uses_network(args):
-        args.connect = ["tcp/127.0.0.1:7447"]  # the local router, as for animat workers and monitor
-    config = zenoh_config.config_from_args(args)
-    with zenoh_config.open_session(config, wait=None, what=f"worker {worker_id}") as session:
+    if args.exit_with_parent:
+        threading.Thread(target=_stop_when_orphaned, args=(os.getppid(), stop), daemon=True).start()
+    config = zenoh_config.config_or_local_router(args)
+    try:
+        session = zenoh_config.open_session(config, wait=None, what=f"worker {worker_id}", stop=stop.is_set)
+    except zenoh_config.Stopped:
+        return 0
+    with session:
         Worker(session, info, backend, args.namespace, args.max_request_bytes).serve(stop)
     return 0
+
+
+def _stop_when_orphaned(parent: int, stop: threading.Event) -> None:
+    """For local workers of ``animat evolve``: stop (draining) if the coordinator dies."""
+    while not stop.wait(0.5):
+        if os.getppid() != parent:
+            stop.set()
