@@ -313,8 +313,9 @@ class RunPublisher:
     """Publishes a run's generation records and status for monitors, and answers history queries.
 
     Keys: ``NS/run/ID/generation`` (each record, JSON), ``NS/run/ID/status`` (JSON
-    {"run", "state": running | finished | stopped | failed, ...}), and the queryable
-    ``NS/run/ID/history`` (a JSON list of every record so far).
+    {"run", "state": running | finished | stopped | failed, ...}; the end states carry
+    every record too, for a monitor that missed some and can no longer ask), and the
+    queryable ``NS/run/ID/history`` (a JSON list of every record so far).
     """
 
     def __init__(self, session: zenoh.Session, namespace: str, run_id: str, about: dict) -> None:
@@ -335,7 +336,11 @@ class RunPublisher:
         self.session.put(self._keys["generation"], json.dumps({"run": self.run_id, **record}).encode())
 
     def status(self, state: str, **extra: object) -> None:
-        self.session.put(self._keys["status"], json.dumps({**self.about, "state": state, **extra}).encode())
+        """Publish the run's state; an end state (not ``running``) carries the records as well."""
+        doc = {**self.about, "state": state, **extra}
+        if state != "running":
+            doc["records"] = self.records
+        self.session.put(self._keys["status"], json.dumps(doc).encode())
 
     def close(self) -> None:
         self._history.undeclare()

@@ -1,7 +1,8 @@
 """``animat monitor``: follow live runs over zenoh, with the workers serving them.
 
 It asks each run for its history first (so joining late loses nothing), then
-follows the runs' generation and status keys. On a terminal it shows a live
+follows the runs' generation and status keys; records the subscription missed
+come from the history, or at the run's end from its end status. On a terminal it shows a live
 table; otherwise it prints one line per generation. With ``--run`` it exits
 when that run ends.
 """
@@ -86,28 +87,47 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
         for kind in ("generation", "status")
     ]
     records: dict[str, dict[int, dict]] = {}
+    first: dict[str, int] = {}  # per run, the first generation its coordinator holds (later if resumed)
     shown: dict[str, int] = {}  # per run, the next generation to print
     status: dict[str, dict] = {}
+
+    def merge(doc: dict) -> None:
+        """Take the records of a history reply or an end status."""
+        given = doc.get("records")
+        given = given if isinstance(given, list) else []
+        held = [r for r in given if isinstance(r, dict) and isinstance(r.get("generation"), int)]
+        for record in held:
+            records.setdefault(doc["run"], {})[record["generation"]] = {**record, "run": doc["run"]}
+        if held:
+            first[doc["run"]] = min(r["generation"] for r in held)
 
     def fetch_history(run_pattern: str) -> None:
         for reply in session.get(run_key(namespace, run_pattern, "history"), timeout=5):
             doc = _decode(reply.ok.payload.to_bytes()) if reply.ok is not None else None
-            for record in doc.get("records", []) if doc else []:
-                if isinstance(record, dict) and "generation" in record:
-                    records.setdefault(doc["run"], {})[record["generation"]] = {"run": doc["run"], **record}
+            if doc is not None:
+                merge(doc)
 
-    def flush(run_name: str) -> None:
-        """Print the run's records in order; a gap (records the subscription missed) asks the history."""
+    def flush(run_name: str, final: bool = False) -> None:
+        """Print the run's records in order; a gap (records the subscription missed) asks the history.
+
+        At the run's end (``final``) what is left is printed, and any generation still
+        missing is named on stderr.
+        """
         got = records.setdefault(run_name, {})
-        nxt = shown.get(run_name, 0)
-        if any(g > nxt for g in got) and nxt not in got:
+        nxt = max(shown.get(run_name, 0), first.get(run_name, 0))
+        if not final and nxt not in got and any(g > nxt for g in got):
             fetch_history(run_name)
-            if nxt not in got:  # generations the run no longer holds (before a resume) are skipped
-                nxt = min(g for g in got if g > nxt)
-        while nxt in got:
-            if not live:
-                print(_line(got[nxt]), flush=True)
-            nxt += 1
+            nxt = max(nxt, first.get(run_name, 0))
+        while True:
+            while nxt in got:
+                if not live:
+                    print(_line(got[nxt]), flush=True)
+                nxt += 1
+            later = [g for g in got if g > nxt]
+            if not (final and later):
+                break
+            print(f"animat: monitor: {run_name}: generations {nxt}..{min(later) - 1} missed", file=sys.stderr)
+            nxt = min(later)
         shown[run_name] = nxt
 
     live = sys.stdout.isatty()
@@ -135,7 +155,8 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
                 flush(doc["run"])
             elif kind == "status":
                 status[doc["run"]] = doc
-                flush(doc["run"])
+                merge(doc)
+                flush(doc["run"], final=doc.get("state") != "running")
                 if not live:
                     print(f"{doc['run']}  {doc['state']}", flush=True)
                 if run is not None and doc["run"] == run and doc["state"] != "running":

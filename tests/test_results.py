@@ -2,15 +2,18 @@
 
 import math
 import signal
+import time
 
 import fuzzylite as fl
 import matplotlib.image
 import numpy as np
 import pytest
 
+from coordinator.dispatch import RunPublisher
 from coordinator.export import rule_words, steering_words, to_fcl, to_fll
 from coordinator.launch import stop_processes
 from shared.fuzzy import FuzzyController, FuzzySystem
+from shared.protocol import run_key
 from shared.rules import random_rule_set, save_rule_set
 from tests.helpers import animat, spawn
 
@@ -167,6 +170,51 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     generations = [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
     assert generations == list(range(len(generations))), lines  # history then live: no gaps, no repeats
     assert len(generations) >= 6 and lines[-1].strip() == "watched  stopped"
+
+
+def _record(generation: int) -> dict:
+    return {
+        "generation": generation,
+        "evaluations": 40 * (generation + 1),
+        "best": 1.0 + generation,
+        "mean": 0.5,
+        "worst": 0.0,
+        "collided": 3,
+        "adequate": False,
+        "wall_time": 0.02,
+    }
+
+
+@pytest.mark.parametrize("kept", [True, False], ids=["end-status-fills-the-gap", "gap-named"])
+def test_monitor_recovers_records_its_subscription_missed(router, namespace, session, kept):
+    """Generations 3..5 never reach the monitor live and the run's history is gone when it notices:
+    the end status carries them; if it does not, the monitor says which are missing."""
+    publisher = RunPublisher(session, namespace, "lost", {"algorithm": "pitt1"})
+    for g in range(3):
+        publisher.record(_record(g))
+    monitor = spawn("monitor", "--run", "lost", "--connect", router, "--namespace", namespace)
+    try:
+        for g in range(3):  # from the history
+            assert f" gen    {g} " in monitor.stdout.readline(), monitor.stderr.read()
+        live = session.declare_publisher(run_key(namespace, "lost", "generation"))
+        deadline = time.monotonic() + 30
+        while not live.matching_status.matching:  # the monitor's subscription has reached this session
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        live.undeclare()
+        publisher.records.extend(_record(g) for g in range(3, 6))  # published while nobody listened
+        publisher.close()
+        if not kept:
+            del publisher.records[3:6]
+        publisher.record(_record(6))
+        publisher.status("stopped", generation=7)
+        out, err = monitor.communicate(timeout=60)
+    finally:
+        stop_processes([monitor])
+    assert monitor.returncode == 0, err
+    shown = [int(line.split(" gen ")[1].split()[0]) for line in out.splitlines() if " gen " in line]
+    assert shown == ([3, 4, 5, 6] if kept else [6]) and out.splitlines()[-1] == "lost  stopped"
+    assert ("generations 3..5 missed" in err) == (not kept)
 
 
 def test_export_and_rules_errors(tmp_path):
