@@ -73,8 +73,9 @@ def alive_key(namespace: str, info: WorkerInfo) -> str:
     )
 
 
-def alive_pattern(namespace: str) -> str:
-    return f"{namespace}/alive/worker/**"
+def alive_pattern(namespace: str, worker_id: str = "*") -> str:
+    """The liveliness tokens of all workers, or of the one with ``worker_id``."""
+    return f"{namespace}/alive/worker/{worker_id}/**"
 
 
 def run_key(namespace: str, run_id: str, what: str = "generation") -> str:

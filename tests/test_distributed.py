@@ -254,6 +254,18 @@ def test_workers_command_lists_live_workers(router, namespace, workers):
     assert all(w["protocol"] == PROTOCOL_VERSION and w["host"] for w in listed)
 
 
+def test_a_second_worker_with_a_taken_id_is_refused(router, namespace, workers, session):
+    (first,) = workers(1)
+    worker_id = first.args[first.args.index("--id") + 1]
+    second = animat("worker", "--connect", router, "--namespace", namespace, "--id", worker_id, check=False)
+    assert second.returncode == 2
+    assert second.stderr.strip().splitlines()[-1] == (
+        f"animat: error: worker id {worker_id!r} is already in use in namespace {namespace!r} "
+        f"(on {worker_info(session, namespace, worker_id)['host']})"
+    )
+    assert first.poll() is None and worker_info(session, namespace, worker_id)["errors"] == 0
+
+
 def test_generation_records_are_published_on_the_run_key(tmp_path, router, namespace, workers, session):
     workers(1)
     received = []

@@ -26,6 +26,7 @@ from shared.protocol import (
     Request,
     WorkerInfo,
     alive_key,
+    alive_pattern,
     decode_request,
     encode_error,
     encode_reply,
@@ -106,7 +107,12 @@ class Worker:
             query.reply(query.key_expr, reply)
 
     def serve(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+        """Serve until ``stop``; a ``ValueError`` at once if a live worker already has this id."""
         ns, wid = self.namespace, self.info.worker_id
+        for reply in self.session.liveliness().get(alive_pattern(ns, wid), timeout=2):
+            if reply.ok is not None:
+                other = WorkerInfo.from_alive_key(ns, str(reply.ok.key_expr))
+                raise ValueError(f"worker id {wid!r} is already in use in namespace {ns!r} (on {other.host})")
         evaluations = self.session.declare_queryable(eval_key(ns, wid), self._arrive)
         status = self.session.declare_queryable(info_key(ns, wid), self._reply_info)
         token = self.session.liveliness().declare_token(alive_key(ns, self.info))
