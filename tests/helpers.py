@@ -43,6 +43,16 @@ def spawn(*args: str, **kwargs) -> subprocess.Popen:
     )
 
 
+def rest_of_output(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """Wait for ``proc``, then read the rest of its stdout and stderr through the same readers.
+
+    ``communicate()`` reads the raw pipes and so skips lines an earlier ``readline()``
+    had already buffered; the output must fit the pipe buffers (64 KiB).
+    """
+    proc.wait(timeout=timeout)
+    return proc.stdout.read(), proc.stderr.read()
+
+
 def fitness_columns(run_dir: str | Path) -> list[tuple]:
     """The generations.jsonl columns that must be identical between equivalent runs."""
     lines = (Path(run_dir) / "generations.jsonl").read_text().splitlines()

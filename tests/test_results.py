@@ -15,7 +15,7 @@ from coordinator.launch import stop_processes
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.protocol import run_key
 from shared.rules import random_rule_set, save_rule_set
-from tests.helpers import animat, spawn
+from tests.helpers import animat, rest_of_output, spawn
 
 
 @pytest.fixture(scope="module")
@@ -162,7 +162,7 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
             lines.append(line)
         coordinator.send_signal(signal.SIGINT)
         assert coordinator.wait(timeout=60) == 130
-        out, err = monitor.communicate(timeout=60)
+        out, err = rest_of_output(monitor, timeout=60)
         assert monitor.returncode == 0, err
     finally:
         stop_processes([p for p in (coordinator, monitor) if p is not None])
@@ -208,7 +208,7 @@ def test_monitor_recovers_records_its_subscription_missed(router, namespace, ses
             del publisher.records[3:6]
         publisher.record(_record(6))
         publisher.status("stopped", generation=7)
-        out, err = monitor.communicate(timeout=60)
+        out, err = rest_of_output(monitor, timeout=60)
     finally:
         stop_processes([monitor])
     assert monitor.returncode == 0, err
