@@ -44,6 +44,8 @@ def cmd_trial(args: argparse.Namespace) -> int:
     """
     from coordinator.results import load_saved
 
+    _check_flags(args, positive=("rules",), non_negative=("seed",))
+
     maze = Maze.resolve(args.maze)
     settings: dict = {}
     if args.random:
@@ -311,6 +313,7 @@ def _network_session(args: argparse.Namespace, what: str):
 def cmd_monitor(args: argparse.Namespace) -> int:
     from coordinator.monitor import monitor
 
+    _check_flags(args, positive=("give_up",))
     with _network_session(args, "monitor") as session:
         return monitor(session, args.namespace, args.run, args.give_up)
 

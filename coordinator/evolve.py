@@ -88,8 +88,15 @@ def open_run(run_dir: RunDirectory, config: RunConfig | None, generations: int |
         run_dir.create(config.to_dict())
         return config, config.make_engine(), _fresh_totals()
     config = run_config.from_dict(run_dir.config(), {"generations": generations})
+    run_dir.lock()
     state = run_dir.read_checkpoint()
     if state is None:
+        if any(r["generation"] > 0 for r in run_dir.records()):
+            raise ValueError(
+                f"{run_dir.checkpoint_path} is missing but {run_dir.generations_path} records later "
+                "generations: cannot resume"
+            )
+        run_dir.keep_records_before(0)  # a crash between generation 0's record and its checkpoint
         return config, config.make_engine(), _fresh_totals()
     engine_cls, _ = ENGINES[config.run.algorithm]
     engine = engine_cls.from_state(state["engine"])

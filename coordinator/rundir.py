@@ -9,6 +9,7 @@ Layout::
     adequate.json, adequate.npy   the first adequate rule set (if one was found) and its trajectory
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
+    .lock                held (flock) by the process running the run, so no two run it at once
 
 Every file but generations.jsonl is written to a temporary name, fsynced and
 renamed, so a crash leaves the old or the new version, never a torn one;
@@ -19,6 +20,7 @@ resumed run continues).
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
 import os
@@ -71,6 +73,24 @@ class RunDirectory:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self._lock: int | None = None
+
+    def lock(self) -> None:
+        """Hold the directory for this process (until it exits), or fail if another holds it."""
+        if self._lock is not None:
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise ValueError(f"{self.path} is in use by another animat evolve") from None
+        self._lock = fd
+
+    def started(self) -> bool:
+        """Whether a run here has finished a generation (a checkpoint or a record exists)."""
+        return self.checkpoint_path.exists() or bool(self.records())
 
     @property
     def checkpoint_path(self) -> Path:
@@ -81,8 +101,12 @@ class RunDirectory:
         return self.path / "generations.jsonl"
 
     def create(self, config: dict) -> None:
-        """Start a new run here; refuses a directory that already holds a run."""
-        if (self.path / "config.json").exists():
+        """Start a new run here; refuses a directory that holds a run that finished a generation.
+
+        A directory whose run never finished one (its start failed) is started afresh.
+        """
+        self.lock()
+        if (self.path / "config.json").exists() and self.started():
             raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
         (self.path / "generations").mkdir(parents=True, exist_ok=True)
         atomic_write(self.path / "config.json", (json.dumps(config, indent=1) + "\n").encode())
@@ -140,7 +164,12 @@ class RunDirectory:
         """The last checkpoint, or None before the first generation finished."""
         if not self.checkpoint_path.exists():
             return None
-        state = msgpack.unpackb(self.checkpoint_path.read_bytes(), raw=False, strict_map_key=False)
+        try:
+            state = msgpack.unpackb(self.checkpoint_path.read_bytes(), raw=False, strict_map_key=False)
+        except (ValueError, msgpack.UnpackException) as exc:
+            raise ValueError(f"{self.checkpoint_path}: not a readable checkpoint ({exc})") from None
+        if not isinstance(state, dict):
+            raise ValueError(f"{self.checkpoint_path}: not a readable checkpoint (not a map)")
         if state.get("version") != CHECKPOINT_VERSION:
             raise ValueError(
                 f"{self.checkpoint_path}: checkpoint version {state.get('version')} not supported"

@@ -80,12 +80,27 @@ def load_rule_set(
         doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise ValueError(f"{path}: no such rule set file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a rule set JSON file (binary content)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     rules = doc.get("rules") if isinstance(doc, dict) else doc
     if rules is None:
         raise ValueError(f"{path}: missing field 'rules'")
     try:
+        _check_json_rules(rules)
         return validate_rule_set(np.asarray(rules), n_input_mfs, n_output_mfs)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+def _check_json_rules(rules: object) -> None:
+    """A ValueError naming the first rule of a JSON rule list that is not 6 integer MF ids."""
+    if not isinstance(rules, list) or not rules:
+        raise ValueError("'rules' must be a non-empty list of rules")
+    for i, rule in enumerate(rules):
+        if not isinstance(rule, list) or len(rule) != len(FIELDS):
+            raise ValueError(f"rule {i}: expected {len(FIELDS)} MF ids ({', '.join(FIELDS)}), got {rule!r}")
+        for field, mf in zip(FIELDS, rule):
+            if isinstance(mf, bool) or not isinstance(mf, int):
+                raise ValueError(f"rule {i}, field {field}: MF id must be an integer, got {json.dumps(mf)}")

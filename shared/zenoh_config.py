@@ -85,9 +85,9 @@ def build_config(
     if mode:
         config.insert_json5("mode", json.dumps(mode))
     if connect or not config_file:
-        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        _insert_endpoints(config, "connect", connect)
     if listen or not config_file:
-        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        _insert_endpoints(config, "listen", listen)
     if scout or not config_file:
         config.insert_json5("scouting/multicast/enabled", json.dumps(bool(scout)))
     if not config_file:
@@ -101,6 +101,20 @@ def build_config(
         except Exception as exc:
             raise ValueError(f"--cfg {item!r}: {exc}") from None
     return config
+
+
+def _insert_endpoints(config: zenoh.Config, flag: str, endpoints: list[str]) -> None:
+    """Set ``connect`` or ``listen`` endpoints; a ``ValueError`` names a malformed one."""
+    for endpoint in endpoints:
+        protocol, sep, address = endpoint.partition("/")
+        if not (sep and protocol and address):
+            raise ValueError(
+                f"--{flag} {endpoint!r}: an endpoint is PROTOCOL/ADDRESS, e.g. tcp/192.168.1.10:7447"
+            )
+    try:
+        config.insert_json5(f"{flag}/endpoints", json.dumps(list(endpoints)))
+    except zenoh.ZError as exc:
+        raise ValueError(f"--{flag} {' '.join(endpoints)}: {str(exc).splitlines()[0]}") from None
 
 
 def config_from_args(args: argparse.Namespace, mode: str | None = None) -> zenoh.Config:

@@ -39,9 +39,36 @@ def test_maze_show_draws_a_non_blank_image(tmp_path, maze):
         (["trial", "--maze", "nowhere", "--random"], "nowhere: neither a built-in maze"),
         (["trial", "--maze", "warehouse", "--start", "attic", "--random"], "unknown start 'attic'"),
         (["trial", "missing.json"], "missing.json: no such rule set file"),
+        (["trial", "--random", "--seed", "-1"], "--seed must be zero or more, got -1"),
+        (["trial", "--random", "--rules", "-3"], "--rules must be positive, got -3"),
+        (
+            ["workers", "--connect", "127.0.0.1:7447"],
+            "--connect '127.0.0.1:7447': an endpoint is PROTOCOL/ADDRESS",
+        ),
+        (["router", "--listen", "localhost"], "--listen 'localhost': an endpoint is PROTOCOL/ADDRESS"),
     ],
 )
 def test_bad_input_gives_one_line_error(args, message):
     proc = animat(*args, check=False)
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ('{"rules": [[1, 2, 3, 1, 2, 4], [1, 2, 3, 1, 2]]}', "rule 1: expected 6 MF ids"),
+        ("[[1, 2, 3, 1, true, 4]]", "rule 0, field right90: MF id must be an integer, got true"),
+        ("[[1, 2, 3, 1, 2, 2.5]]", "rule 0, field out: MF id must be an integer, got 2.5"),
+        ("[[1, 2, 3, 1, 2, 18]]", "rule 0, field out: MF id 18 out of range 1..17"),
+        ('{"rules": []}', "'rules' must be a non-empty list of rules"),
+        (b"\x83\xa7version\x01", "not a rule set JSON file (binary content)"),
+    ],
+)
+def test_bad_rule_set_file_names_the_file_and_rule(tmp_path, content, message):
+    path = tmp_path / "rules.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    for command in ("trial", "replay"):
+        proc = animat(command, path, "--maze", "corridor", "-o", tmp_path / "x.png", check=False)
+        assert proc.returncode == 2 and proc.stderr.startswith(f"animat: error: {path}: {message}")
+        assert len(proc.stderr.strip().splitlines()) == 1

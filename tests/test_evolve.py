@@ -8,6 +8,7 @@ import pytest
 from coordinator.config import RunConfig, RunSettings, from_dict
 from coordinator.evaluate import InProcessEvaluator
 from coordinator.evolve import evolve, open_run, trial_spec
+from coordinator.launch import free_loopback_port
 from coordinator.rundir import RunDirectory
 from tests.helpers import animat, fitness_columns, spawn
 
@@ -267,6 +268,42 @@ def test_missing_config_and_existing_run_directory(tmp_path):
     animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", "--quiet")
     proc = animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", check=False)
     assert proc.returncode == 2 and "already holds a run" in proc.stderr
+
+
+def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
+    unreachable = f"tcp/127.0.0.1:{free_loopback_port()}"
+    proc = animat(
+        "evolve", "--connect", unreachable, "--wait-router", 0.5, "--out", tmp_path / "r", check=False
+    )
+    assert proc.returncode == 2 and "cannot open a zenoh session" in proc.stderr
+    animat("evolve", "--generations", 2, "--out", tmp_path / "r", "--in-process", "--quiet")
+    assert [c[0] for c in fitness_columns(tmp_path / "r")] == [0, 1]
+
+
+def test_resume_refuses_a_lost_or_corrupt_checkpoint(tmp_path):
+    animat("evolve", "--generations", 3, "--out", tmp_path / "r", "--in-process", "--quiet")
+    checkpoint = tmp_path / "r" / "checkpoint.msgpack"
+    good = checkpoint.read_bytes()
+    checkpoint.write_bytes(good[:20])
+    proc = animat("evolve", "--resume", tmp_path / "r", "--in-process", check=False)
+    assert proc.returncode == 2
+    assert (
+        proc.stderr.strip()
+        == f"animat: error: {checkpoint}: not a readable checkpoint (Unpack failed: incomplete input)"
+    )
+    checkpoint.unlink()
+    proc = animat("evolve", "--resume", tmp_path / "r", "--in-process", check=False)
+    assert proc.returncode == 2 and f"{checkpoint} is missing" in proc.stderr
+    assert len(fitness_columns(tmp_path / "r")) == 3  # nothing recorded was lost
+
+
+def test_a_run_directory_in_use_is_refused(tmp_path):
+    animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", "--quiet")
+    RunDirectory(tmp_path / "r").lock()  # as a coordinator running it would
+    for args in (["--resume", tmp_path / "r"], ["--out", tmp_path / "r"]):
+        proc = animat("evolve", *args, "--generations", 2, "--in-process", check=False)
+        assert proc.returncode == 2 and f"{tmp_path / 'r'} is in use by another animat evolve" in proc.stderr
+    assert len(fitness_columns(tmp_path / "r")) == 1
 
 
 @pytest.mark.parametrize(
