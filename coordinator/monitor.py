@@ -2,7 +2,9 @@
 
 It asks each run for its history first (so joining late loses nothing), then
 follows the runs' generation and status keys; records the subscription missed
-come from the history, or at the run's end from its end status. On a terminal it shows a live
+come from the history, or at the run's end from its end status. A run whose
+coordinator vanishes (its liveliness token goes) without an end status is
+reported gone. On a terminal it shows a live
 table; otherwise it prints one line per generation. With ``--run`` it exits
 when that run ends.
 """
@@ -63,6 +65,13 @@ def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
     return Group(runs, pool, states)
 
 
+GRACE = 3.0  # s an end status may trail its coordinator's leaving
+
+
+def _running(status: dict[str, dict], name: str) -> bool:
+    return status.get(name, {}).get("state", "running") == "running"
+
+
 def _decode(payload: bytes) -> dict | None:
     """A JSON record with a run name, or None for anything else published on the key."""
     try:
@@ -73,7 +82,8 @@ def _decode(payload: bytes) -> dict | None:
 
 
 def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: float = 60.0) -> int:
-    """Follow runs; with ``run``, exit 0 when it ends, or 1 if nothing is heard of it for ``give_up`` s."""
+    """Follow runs; with ``run``, exit 0 when it ends, or 1 if its coordinator leaves without an end
+    status or nothing is heard of it for ``give_up`` s."""
     run_id = run or "*"
     events: queue.Queue = queue.Queue()
 
@@ -82,10 +92,17 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
         if doc is not None and (kind == "status" or "generation" in doc):
             events.put((kind, doc))
 
+    def on_token(sample: zenoh.Sample) -> None:
+        """A run's coordinator came (a resume) or went, however it ended."""
+        kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
+        events.put((kind, {"run": str(sample.key_expr).split("/")[-2]}))
+
     subs = [
         session.declare_subscriber(run_key(namespace, run_id, kind), lambda s, k=kind: on_sample(k, s))
         for kind in ("generation", "status")
     ]
+    subs.append(session.liveliness().declare_subscriber(run_key(namespace, run_id, "alive"), on_token))
+    gone: dict[str, float] = {}  # runs whose coordinator left: when (an end status may still be in flight)
     records: dict[str, dict[int, dict]] = {}
     first: dict[str, int] = {}  # per run, the first generation its coordinator holds (later if resumed)
     shown: dict[str, int] = {}  # per run, the next generation to print
@@ -161,6 +178,22 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
                     print(f"{doc['run']}  {doc['state']}", flush=True)
                 if run is not None and doc["run"] == run and doc["state"] != "running":
                     break
+            elif kind == "gone":
+                gone[doc["run"]] = time.monotonic()
+            elif kind == "alive":
+                gone.pop(doc["run"], None)
+            ended = [n for n, t in gone.items() if time.monotonic() - t > GRACE]
+            for name in ended:
+                del gone[name]
+                if _running(status, name):
+                    flush(name, final=True)
+                    status[name] = {"run": name, "state": "gone"}
+                    if not live:
+                        print(f"{name}  gone (its coordinator left without an end status)", flush=True)
+                    if name == run:
+                        code = 1
+            if code:
+                break
             if live and time.monotonic() - last_poll > 2.0:
                 workers, last_poll = list_workers(session, namespace, timeout=1.0), time.monotonic()
             if live:

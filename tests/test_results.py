@@ -172,6 +172,24 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     assert len(generations) >= 6 and lines[-1].strip() == "watched  stopped"
 
 
+def test_monitor_reports_a_run_whose_coordinator_was_killed(tmp_path, router, namespace, workers):
+    workers(1)
+    args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
+    coordinator = spawn("evolve", *args, "--quiet", "--out", tmp_path / "killed")
+    monitor = spawn(
+        "monitor", "--run", "killed", "--give-up", "600", "--connect", router, "--namespace", namespace
+    )
+    try:
+        while " gen    2 " not in (line := monitor.stdout.readline()):
+            assert line, monitor.stderr.read()
+        coordinator.kill()
+        out, err = rest_of_output(monitor, timeout=60)  # long before --give-up
+    finally:
+        stop_processes([coordinator, monitor])
+    assert monitor.returncode == 1, err
+    assert out.splitlines()[-1] == "killed  gone (its coordinator left without an end status)"
+
+
 def _record(generation: int) -> dict:
     return {
         "generation": generation,
