@@ -260,7 +260,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     if outcome is None or outcome.reason == "stopped":
         done = engine.generation
         print(
-            f"animat: stopped after {done} generations; resume with: animat evolve --resume {run_dir.path}",
+            f"animat: stopped after {done} generation{'s' * (done != 1)}; "
+            f"resume with: animat evolve --resume {run_dir.path}",
             file=sys.stderr,
         )
         return 128 + (stop.signal or signal.SIGINT)

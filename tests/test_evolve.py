@@ -1,6 +1,10 @@
 import json
 import re
 import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +133,20 @@ def test_stopped_run_resumes_identically(tmp_path, sig, code):
     assert 3 <= done < 12, "the signal should land mid-run"
     animat("evolve", "--resume", tmp_path / "cut", "--in-process", "--quiet")
     assert fitness_columns(tmp_path / "cut") == fitness_columns(tmp_path / "whole")
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.15, 0.3])
+def test_ctrl_c_while_the_command_loads_exits_quietly(tmp_path, delay):
+    script = Path(sys.executable).with_name("animat")  # the console script, as a user runs it
+    proc = subprocess.Popen(
+        [script, "evolve", "--in-process", "--generations", "300", "--out", tmp_path / "r", "--quiet"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
 
 
 def test_resume_drops_records_written_after_the_last_checkpoint(tmp_path):
