@@ -6,10 +6,15 @@ import sys
 import time
 from pathlib import Path
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
+
 import numpy as np
 import pytest
 
-from coordinator.config import RunConfig, RunSettings, from_dict
+from coordinator.config import RunConfig, RunSettings, from_dict, load
 from coordinator.evaluate import InProcessEvaluator
 from coordinator.evolve import evolve, open_run, trial_spec
 from coordinator.launch import free_loopback_port
@@ -278,6 +283,22 @@ def test_bad_config_fails_before_any_work(tmp_path, toml, message):
 
     assert re.search(message, proc.stderr), proc.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_documented_example_config_is_every_default():
+    docs = Path(__file__).parents[1] / "docs"
+    example = (docs / "example.toml").read_text()
+    section = (docs / "config.md").read_text().split("## Complete example")[1]
+    block = section.split("```toml\n")[1].split("```")[0]
+    assert block in example  # config.md shows the file's text
+    assert load(docs / "example.toml").to_dict() == RunConfig().to_dict()
+    shown = tomllib.loads(block)
+    mich1 = from_dict({"run": {"algorithm": "mich1"}}).to_dict()["mich1"]
+    defaults = {**RunConfig().to_dict(), "mich1": mich1}
+    for section in ("pitt1", "mich1", "robot", "fuzzy", "trial"):
+        assert set(shown[section]) == set(defaults[section]), section  # every key, none left out
+    unset = {k for k, v in defaults["run"].items() if v is None} | {"generations"}  # by algorithm: commented
+    assert set(shown["run"]) == set(defaults["run"]) - unset
 
 
 def test_missing_config_and_existing_run_directory(tmp_path):
