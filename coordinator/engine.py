@@ -20,6 +20,13 @@ def rng_from_state(state: str) -> np.random.Generator:
     return np.random.Generator(bit_generator)
 
 
+def read_only_view(genes: np.ndarray) -> np.ndarray:
+    """``genes`` as a read-only view: candidates handed out cannot change an engine's state."""
+    view = genes.view()
+    view.flags.writeable = False
+    return view
+
+
 class Engine:
     """Base of the ask/tell engines; a subclass sets ``name``, ``config_class`` and ``initial_genes``."""
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.engine import Engine
-from coordinator.operators import MUTATION_UNIFORMS, check_positive, check_probability, jit, mutate, pick
+from coordinator.engine import Engine, read_only_view
+from coordinator.operators import check_positive, check_probability, jit, mutate_rest, pick
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 
@@ -78,8 +78,8 @@ class Mich1(Engine):
         return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs)
 
     def ask(self) -> np.ndarray:
-        """The single candidate of this generation: int64 (1, rules, 6)."""
-        return self.genes[None].copy()
+        """The single candidate of this generation: int64 (1, rules, 6), a read-only view."""
+        return read_only_view(self.genes[None])
 
     @staticmethod
     def rule_fitness(result: TrialResult) -> np.ndarray:
@@ -96,7 +96,6 @@ class Mich1(Engine):
         parents, parent_fitness = self.genes[order], fitness[order]
         n_children = c.rules - c.parents
         children = offspring(parents, parent_fitness, self.rng.random((n_children, 5)), c.crossover)
-        u = self.rng.random((n_children, MUTATION_UNIFORMS))
-        mutate(children, u, c.mutation, c.n_input_mfs, c.n_output_mfs)
+        mutate_rest(children, self.rng, c.mutation, -1, c.n_input_mfs, c.n_output_mfs)
         self.genes = np.concatenate([parents, children])
         self.generation += 1

@@ -1,22 +1,22 @@
 """Genetic operators both engines share (paper Tables 2 and 3), and their checks.
 
-Each engine draws the uniform random numbers a generation needs with two
-``Generator.random`` calls (selection and crossover; mutation) and hands them to
-compiled loops that consume them in a fixed order, so a seeded engine is
-reproducible and its checkpoint (the Generator's state) resumes it exactly.
+Each engine draws the uniform random numbers a generation needs from its own
+``Generator`` in one call (selection and crossover, then mutation; a further call
+only in the rare case that mutation needs more) and hands them to compiled loops
+that consume them in a fixed order, so a seeded engine is reproducible and its
+checkpoint (the Generator's state) resumes it exactly.
 (Dozens of small numpy calls per generation cost more than the breeding itself;
 and the loops take whole arrays, as numba reference-counts array arguments per call.)
 """
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
 from shared.rules import N_SENSORS
-
-MUTATION_UNIFORMS = 5
-"""Uniform draws one rule's two-point mutation consumes."""
 
 jit = numba.njit(cache=True, nogil=True)
 
@@ -42,21 +42,59 @@ def pick(wheel, u):
     return lo
 
 
-@jit
-def mutate(rules, u, rate, n_input_mfs, n_output_mfs):
-    """Two-point mutation of every rule of ``rules`` (N, 6) in place, each point with p = ``rate``.
+MUTATION_DRAWS = 3
+"""Uniforms one mutated point consumes: the geometric gap to it, then two for its new MF id."""
 
-    Point 1: one randomly chosen input field gets a different random input MF id.
-    Point 2: the output field gets a different random output MF id.
-    u: (N, MUTATION_UNIFORMS) uniform draws in [0, 1).
+
+def mutation_batch(n_rules: int, rate: float) -> int:
+    """Mutated points one draw of uniforms covers: the mean count over 2·n_rules points, plus 8 sd."""
+    mean = 2 * n_rules * rate
+    return int(mean + 8 * math.sqrt(mean) + 16)
+
+
+@jit
+def mutate(rules, u, rate, reached, n_input_mfs, n_output_mfs):
+    """Two-point mutation of ``rules`` (N, 6) in place: each of the 2N points mutates with p = ``rate``.
+
+    Point p is rule p // 2's input point (p even: one random input field gets a
+    different random input MF id) or its output point (p odd: a different output MF
+    id). The mutated points are the successes of 2N Bernoulli trials, reached by
+    geometric gaps (inverse CDF), so the cost grows with the points mutated, not N.
+    Each consumes MUTATION_DRAWS of the flat uniforms ``u``, from the point after
+    ``reached`` (-1 at first). Returns the point reached: >= 2N when done, less when
+    ``u`` ran out (:func:`mutate_rest` goes on).
     """
-    for row in range(rules.shape[0]):
-        if u[row, 0] < rate:
-            field = min(int(u[row, 1] * N_SENSORS), N_SENSORS - 1)
-            rules[row, field] = (rules[row, field] + int(u[row, 2] * (n_input_mfs - 1))) % n_input_mfs + 1
-        if u[row, 3] < rate:
+    n_points = 2 * rules.shape[0]
+    if rate <= 0.0:
+        return n_points
+    log_q = np.log1p(-rate) if rate < 1.0 else -np.inf
+    point = reached
+    for i in range(u.shape[0] // MUTATION_DRAWS):
+        point += 1 + int(min(np.log1p(-u[MUTATION_DRAWS * i]) / log_q, n_points))
+        if point >= n_points:
+            return point
+        row, a, b = point // 2, u[MUTATION_DRAWS * i + 1], u[MUTATION_DRAWS * i + 2]
+        if point % 2 == 0:
+            field = min(int(a * N_SENSORS), N_SENSORS - 1)
+            rules[row, field] = (rules[row, field] + int(b * (n_input_mfs - 1))) % n_input_mfs + 1
+        else:
             old = rules[row, N_SENSORS]
-            rules[row, N_SENSORS] = (old + int(u[row, 4] * (n_output_mfs - 1))) % n_output_mfs + 1
+            rules[row, N_SENSORS] = (old + int(a * (n_output_mfs - 1))) % n_output_mfs + 1
+    return point
+
+
+def mutate_rest(
+    rules: np.ndarray,
+    rng: np.random.Generator,
+    rate: float,
+    reached: int,
+    n_input_mfs: int,
+    n_output_mfs: int,
+) -> None:
+    """Go on with :func:`mutate` from point ``reached`` (-1: all of it), drawing uniforms from ``rng``."""
+    batch = mutation_batch(rules.shape[0], rate) * MUTATION_DRAWS
+    while reached < 2 * rules.shape[0]:
+        reached = mutate(rules, rng.random(batch), rate, reached, n_input_mfs, n_output_mfs)
 
 
 def check_probability(name: str, value: float) -> None:

@@ -17,8 +17,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.engine import Engine
-from coordinator.operators import MUTATION_UNIFORMS, check_positive, check_probability, jit, mutate, pick
+from coordinator.engine import Engine, read_only_view
+from coordinator.operators import (
+    MUTATION_DRAWS,
+    check_positive,
+    check_probability,
+    jit,
+    mutate,
+    mutate_rest,
+    mutation_batch,
+    pick,
+)
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, random_rule_set
 from shared.sim import TrialResult
 
@@ -66,6 +75,21 @@ def offspring(population, fitness, u, crossover):
     return children
 
 
+@jit
+def next_population(population, fitness, selection, mutation, crossover, rate, n_input_mfs, n_output_mfs):
+    """The next generation (P, R, 6), the elite (first of the fittest) unchanged, then P - 1 mutated
+    offspring; and the mutation point reached (see ``mutate``). selection: (P - 1, 4) uniforms;
+    mutation: flat uniforms.
+    """
+    children = offspring(population, fitness, selection, crossover)
+    flat = children.reshape((-1, population.shape[2]))
+    reached = mutate(flat, mutation, rate, -1, n_input_mfs, n_output_mfs)
+    out = np.empty_like(population)
+    out[0] = population[np.argmax(fitness)]
+    out[1:] = children
+    return out, reached
+
+
 class Pitt1(Engine):
     """The Pitt1 engine: seeded, pure, no I/O. ``genes``: the population, (population, rules, 6)."""
 
@@ -77,8 +101,8 @@ class Pitt1(Engine):
         return random_rule_set(self.rng, c.rules, c.n_input_mfs, c.n_output_mfs, size=(c.population,))
 
     def ask(self) -> np.ndarray:
-        """The candidates of this generation: int64 (population, rules, 6)."""
-        return self.genes.copy()
+        """The candidates of this generation: int64 (population, rules, 6), a read-only view."""
+        return read_only_view(self.genes)
 
     def tell(self, results: list[TrialResult]) -> None:
         """Take the candidates' trial results (same order) and breed the next generation."""
@@ -87,9 +111,12 @@ class Pitt1(Engine):
             raise ValueError(f"pitt1 expects {c.population} results, got {len(results)}")
         fitness = np.fromiter((r.fitness for r in results), float, len(results))
         n_children = c.population - 1
-        children = offspring(self.genes, fitness, self.rng.random((n_children, 4)), c.crossover)
-        u = self.rng.random((n_children * c.rules, MUTATION_UNIFORMS))
-        mutate(children.reshape(-1, children.shape[-1]), u, c.mutation, c.n_input_mfs, c.n_output_mfs)
-        elite = self.genes[int(np.argmax(fitness))]
-        self.genes = np.concatenate([elite[None], children])
+        batch = mutation_batch(n_children * c.rules, c.mutation) * MUTATION_DRAWS
+        u = self.rng.random(n_children * 4 + batch)  # one Generator call: each costs more than breeding
+        self.genes, reached = next_population(
+            self.genes, fitness, u[: n_children * 4].reshape(n_children, 4), u[n_children * 4 :],
+            c.crossover, c.mutation, c.n_input_mfs, c.n_output_mfs,
+        )  # fmt: skip
+        rules = self.genes[1:].reshape(-1, self.genes.shape[-1])
+        mutate_rest(rules, self.rng, c.mutation, reached, c.n_input_mfs, c.n_output_mfs)
         self.generation += 1

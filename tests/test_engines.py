@@ -4,7 +4,7 @@ import pytest
 
 from coordinator import mich1, pitt1
 from coordinator.mich1 import Mich1, Mich1Config
-from coordinator.operators import MUTATION_UNIFORMS, mutate, trial_seeds
+from coordinator.operators import mutate, mutate_rest, trial_seeds
 from coordinator.pitt1 import Pitt1, Pitt1Config
 from shared.rules import random_rule_set, validate_rule_sets
 from shared.sim import TrialResult
@@ -66,7 +66,7 @@ def test_mich1_crossover_cuts_between_inputs_and_takes_either_output():
 
 def mutated(rules, rate, seed=0):
     out = rules.copy()
-    mutate(out, np.random.default_rng(seed).random((len(out), MUTATION_UNIFORMS)), rate, 3, 17)
+    mutate_rest(out, np.random.default_rng(seed), rate, -1, 3, 17)
     return out
 
 
@@ -85,6 +85,19 @@ def test_mutation_rate_per_point_is_about_the_setting():
     new_outputs = np.bincount(every[rules[:5000, 5] == 9, 5], minlength=18)[1:]
     assert new_outputs[8] == 0 and np.delete(new_outputs, 8).min() > 0  # any of the 16 other outputs
     assert np.array_equal(mutated(rules[:1000], 0.0), rules[:1000])
+
+
+def test_mutation_goes_on_when_its_uniforms_run_out():
+    rules = random_rule_set(np.random.default_rng(4), 100_000)
+    out, rng = rules.copy(), np.random.default_rng(5)
+    reached = mutate(out, rng.random(3 * 10), 0.01, -1, 3, 17)  # uniforms for 10 mutated points only
+    assert 0 < reached < 2 * len(out) and (out != rules).any(axis=1).sum() == 10
+    mutate_rest(out, rng, 0.01, reached, 3, 17)
+    changed = out != rules
+    # binomial sd for 100k rules is 0.00031: tolerance 0.0015 (4.8 sd)
+    assert abs(changed[:, :5].sum(axis=1).mean() - 0.01) < 0.0015
+    assert abs(changed[:, 5].mean() - 0.01) < 0.0015
+    assert changed[-2000:].any()  # the rest was reached
 
 
 def test_roulette_selection_is_proportional_to_fitness():
@@ -141,6 +154,15 @@ def test_engines_never_produce_invalid_mf_ids_and_resume_from_state():
 def test_same_seed_same_candidates():
     assert np.array_equal(Pitt1(seed=9).ask(), Pitt1(seed=9).ask())
     assert not np.array_equal(Pitt1(seed=9).ask(), Pitt1(seed=10).ask())
+
+
+@pytest.mark.parametrize("engine_class", [Pitt1, Mich1])
+def test_candidates_cannot_change_the_engine(engine_class):
+    engine = engine_class(seed=3)
+    candidates = engine.ask()
+    with pytest.raises(ValueError, match="read-only"):
+        candidates[0, 0, 0] = 2
+    assert np.array_equal(engine.ask(), engine_class(seed=3).ask())
 
 
 def test_trial_seeds_depend_only_on_run_generation_and_index():
