@@ -86,6 +86,7 @@ class ZenohEvaluator:
         stop: Callable[[], bool] = lambda: False,
         say: Callable[[str], None] = lambda msg: print(f"animat: {msg}", file=sys.stderr),
         on_close: Callable[[], None] = lambda: None,
+        waiting: str | None = None,
     ) -> None:
         self.session = session
         self.spec = spec
@@ -98,6 +99,7 @@ class ZenohEvaluator:
         self.stop = stop
         self.say = say
         self.on_close = on_close
+        self.waiting = waiting or f"no workers alive on {alive_pattern(namespace)}: waiting for one to join"
         self.workers: dict[str, _Worker] = {}
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
@@ -244,7 +246,7 @@ class ZenohEvaluator:
         now = time.monotonic()
         if now - since >= 2.0 and now - self._said_waiting >= 30.0:
             self._said_waiting = now
-            self.say(f"no workers alive on {alive_pattern(self.namespace)}: waiting for one to join")
+            self.say(self.waiting)
         waited = now - since
         if self.wait_workers is not None and waited > self.wait_workers:
             raise EvaluationError(f"no worker joined within {self.wait_workers:g} s")

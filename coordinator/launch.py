@@ -77,6 +77,7 @@ def stop_processes(processes: list[subprocess.Popen], grace: float = 10.0) -> No
 def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) -> ZenohEvaluator:
     """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network."""
     processes: list[subprocess.Popen] = []
+    waiting = None
     if zenoh_config.uses_network(args):
         config = zenoh_config.config_from_args(args)
     else:
@@ -87,6 +88,7 @@ def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) 
         n = args.workers or os.cpu_count() or 1
         processes = start_local_workers(n, endpoint, args.namespace)
         say(f"started {n} local worker processes on {endpoint}")
+        waiting = "waiting for the local workers to start (a machine's first run compiles the simulator)"
 
     def close() -> None:
         stop_processes(processes)
@@ -110,6 +112,7 @@ def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) 
         stop=stopped,
         say=say,
         on_close=close,
+        waiting=waiting,
     )
 
 
