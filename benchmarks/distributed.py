@@ -68,7 +68,7 @@ def timed(fn) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--generations", type=int, default=10)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     spec, gens = generations(args.generations)
 
@@ -85,12 +85,11 @@ def main() -> None:
         print(f"{'batch':>5} {'zenoh ms/gen':>13} {'mp ms/gen':>10} {'ratio':>6}")
         for batch in (None, 1, 2, 5, 8, 10, 20):
             evaluator.batch_size = batch
-            zen = min(timed(lambda: [evaluator.evaluate(c, s) for c, s in gens]) for _ in range(args.repeats))
             size = batch or 10  # the dispatcher's default: 40 candidates / (2 workers x 2 in flight)
-            mpt = min(
-                timed(lambda size=size: [pool_generation(pool, c, s, size) for c, s in gens])
-                for _ in range(args.repeats)
-            )
+            zen = mpt = float("inf")
+            for _ in range(args.repeats):  # alternated, the best of each: the machine's noise hits both
+                zen = min(zen, timed(lambda: [evaluator.evaluate(c, s) for c, s in gens]))
+                mpt = min(mpt, timed(lambda size=size: [pool_generation(pool, c, s, size) for c, s in gens]))
             n = len(gens)
             print(f"{batch or 'dflt':>5} {zen / n * 1e3:>13.1f} {mpt / n * 1e3:>10.1f} {zen / mpt:>6.2f}")
 
