@@ -95,7 +95,7 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
     def on_token(sample: zenoh.Sample) -> None:
         """A run's coordinator came (a resume) or went, however it ended."""
         kind = "gone" if sample.kind == zenoh.SampleKind.DELETE else "alive"
-        events.put((kind, {"run": str(sample.key_expr).split("/")[-2]}))
+        events.put((kind, {"run": str(sample.key_expr).split("/")[-2], "at": time.monotonic()}))
 
     subs = [
         session.declare_subscriber(run_key(namespace, run_id, kind), lambda s, k=kind: on_sample(k, s))
@@ -179,10 +179,11 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
                 if run is not None and doc["run"] == run and doc["state"] != "running":
                     break
             elif kind == "gone":
-                gone[doc["run"]] = time.monotonic()
+                gone[doc["run"]] = doc["at"]
             elif kind == "alive":
                 gone.pop(doc["run"], None)
-            ended = [n for n, t in gone.items() if time.monotonic() - t > GRACE]
+            # judged only with no event waiting: an end status usually trails its token's DELETE
+            ended = [n for n, t in gone.items() if time.monotonic() - t > GRACE] if events.empty() else []
             for name in ended:
                 del gone[name]
                 if _running(status, name):

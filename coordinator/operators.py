@@ -1,9 +1,10 @@
 """Genetic operators both engines share (paper Tables 2 and 3), and their checks.
 
 Each engine draws the uniform random numbers a generation needs from its own
-``Generator`` in one call (selection and crossover, then mutation; a further call
-only in the rare case that mutation needs more) and hands them to compiled loops
-that consume them in a fixed order, so a seeded engine is reproducible and its
+``Generator`` in few calls (Pitt1: one for selection, crossover and mutation;
+Mich1: one for selection and crossover, one for mutation; a further call only in
+the rare case that mutation needs more) and hands them to compiled loops that
+consume them in a fixed order, so a seeded engine is reproducible and its
 checkpoint (the Generator's state) resumes it exactly.
 (Dozens of small numpy calls per generation cost more than the breeding itself;
 and the loops take whole arrays, as numba reference-counts array arguments per call.)

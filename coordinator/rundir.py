@@ -9,7 +9,7 @@ Layout::
     adequate.json, adequate.npy   the first adequate rule set (if one was found) and its trajectory
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
-    .lock                held (flock) by the process running the run, so no two run it at once
+    .lock                locked (lockf) by the process running the run, so no two run it at once
 
 Every file but generations.jsonl is written to a temporary name, fsynced and
 renamed, so a crash leaves the old or the new version, never a torn one;
@@ -20,6 +20,7 @@ resumed run continues).
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import io
 import json
@@ -32,7 +33,8 @@ import numpy as np
 from shared.rules import FIELDS
 from shared.sim import TrialResult
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+"""2: the engines' mutation draws changed (geometric gaps): a version 1 run cannot resume identically."""
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -76,14 +78,20 @@ class RunDirectory:
         self._lock: int | None = None
 
     def lock(self) -> None:
-        """Hold the directory for this process (until it exits), or fail if another holds it."""
+        """Hold the directory for this process until it exits, or fail if another process holds it.
+
+        A POSIX record lock: it belongs to the process, so a second RunDirectory on the
+        same path in the same process (a resume after a run) shares it.
+        """
         if self._lock is not None:
             return
         self.path.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EACCES, errno.EAGAIN):
+                raise
             os.close(fd)
             raise ValueError(f"{self.path} is in use by another animat evolve") from None
         self._lock = fd
@@ -108,6 +116,8 @@ class RunDirectory:
         self.lock()
         if (self.path / "config.json").exists() and self.started():
             raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
+        for stale in [*self.path.glob("*.json"), *self.path.glob("*.npy"), *self.path.glob("generations/*")]:
+            stale.unlink()  # what a start that failed before its first record left
         (self.path / "generations").mkdir(parents=True, exist_ok=True)
         atomic_write(self.path / "config.json", (json.dumps(config, indent=1) + "\n").encode())
         self.generations_path.write_text("")
@@ -172,6 +182,7 @@ class RunDirectory:
             raise ValueError(f"{self.checkpoint_path}: not a readable checkpoint (not a map)")
         if state.get("version") != CHECKPOINT_VERSION:
             raise ValueError(
-                f"{self.checkpoint_path}: checkpoint version {state.get('version')} not supported"
+                f"{self.checkpoint_path}: checkpoint version {state.get('version')} not supported "
+                f"(this animat resumes version {CHECKPOINT_VERSION} exactly; start the run afresh)"
             )
         return state

@@ -11,6 +11,7 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -315,8 +316,12 @@ def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
         "evolve", "--connect", unreachable, "--wait-router", 0.5, "--out", tmp_path / "r", check=False
     )
     assert proc.returncode == 2 and "cannot open a zenoh session" in proc.stderr
+    (tmp_path / "r" / "generations" / "0042.json").write_text("{}")  # as a killed first attempt might leave
     animat("evolve", "--generations", 2, "--out", tmp_path / "r", "--in-process", "--quiet")
     assert [c[0] for c in fitness_columns(tmp_path / "r")] == [0, 1]
+    assert sorted(p.name for p in (tmp_path / "r" / "generations").iterdir()) == [
+        "0000.json", "0000.npy", "0001.json", "0001.npy",
+    ]  # fmt: skip
 
 
 def test_resume_refuses_a_lost_or_corrupt_checkpoint(tmp_path):
@@ -330,10 +335,24 @@ def test_resume_refuses_a_lost_or_corrupt_checkpoint(tmp_path):
         proc.stderr.strip()
         == f"animat: error: {checkpoint}: not a readable checkpoint (Unpack failed: incomplete input)"
     )
+    checkpoint.write_bytes(msgpack.packb({"version": 1}))
+    proc = animat("evolve", "--resume", tmp_path / "r", "--in-process", check=False)
+    assert proc.returncode == 2 and "checkpoint version 1 not supported" in proc.stderr
     checkpoint.unlink()
     proc = animat("evolve", "--resume", tmp_path / "r", "--in-process", check=False)
     assert proc.returncode == 2 and f"{checkpoint} is missing" in proc.stderr
     assert len(fitness_columns(tmp_path / "r")) == 3  # nothing recorded was lost
+
+
+def test_a_run_resumes_in_the_process_that_ran_it(tmp_path):
+    config = from_dict({"run": {"generations": 2, "seed": 1}})
+    config, engine, totals = open_run(RunDirectory(tmp_path / "r"), config)
+    evaluator = InProcessEvaluator(trial_spec(config))
+    evolve(RunDirectory(tmp_path / "r"), config, engine, totals, evaluator)
+    again = RunDirectory(tmp_path / "r")  # a new object on the same path: the lock is this process's
+    config, engine, totals = open_run(again, None, generations=3)
+    evolve(again, config, engine, totals, evaluator)
+    assert [c[0] for c in fitness_columns(tmp_path / "r")] == [0, 1, 2]
 
 
 def test_a_run_directory_in_use_is_refused(tmp_path):
