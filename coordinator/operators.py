@@ -47,10 +47,11 @@ MUTATION_DRAWS = 3
 """Uniforms one mutated point consumes: the geometric gap to it, then two for its new MF id."""
 
 
-def mutation_batch(n_rules: int, rate: float) -> int:
-    """Mutated points one draw of uniforms covers: the mean count over 2·n_rules points, plus 8 sd."""
+def mutation_uniforms(n_rules: int, rate: float) -> int:
+    """Uniforms one draw for :func:`mutate` holds: MUTATION_DRAWS for each point of the mean count
+    mutated over 2·n_rules points, plus 8 sd."""
     mean = 2 * n_rules * rate
-    return int(mean + 8 * math.sqrt(mean) + 16)
+    return int(mean + 8 * math.sqrt(mean) + 16) * MUTATION_DRAWS
 
 
 @jit
@@ -93,9 +94,9 @@ def mutate_rest(
     n_output_mfs: int,
 ) -> None:
     """Go on with :func:`mutate` from point ``reached`` (-1: all of it), drawing uniforms from ``rng``."""
-    batch = mutation_batch(rules.shape[0], rate) * MUTATION_DRAWS
+    n_uniforms = mutation_uniforms(rules.shape[0], rate)
     while reached < 2 * rules.shape[0]:
-        reached = mutate(rules, rng.random(batch), rate, reached, n_input_mfs, n_output_mfs)
+        reached = mutate(rules, rng.random(n_uniforms), rate, reached, n_input_mfs, n_output_mfs)
 
 
 def check_probability(name: str, value: float) -> None:

@@ -19,13 +19,12 @@ import numpy as np
 
 from coordinator.engine import Engine, read_only_view
 from coordinator.operators import (
-    MUTATION_DRAWS,
     check_positive,
     check_probability,
     jit,
     mutate,
     mutate_rest,
-    mutation_batch,
+    mutation_uniforms,
     pick,
 )
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, random_rule_set
@@ -111,8 +110,8 @@ class Pitt1(Engine):
             raise ValueError(f"pitt1 expects {c.population} results, got {len(results)}")
         fitness = np.fromiter((r.fitness for r in results), float, len(results))
         n_children = c.population - 1
-        batch = mutation_batch(n_children * c.rules, c.mutation) * MUTATION_DRAWS
-        u = self.rng.random(n_children * 4 + batch)  # one Generator call: each costs more than breeding
+        # one Generator call: each costs more than the breeding
+        u = self.rng.random(n_children * 4 + mutation_uniforms(n_children * c.rules, c.mutation))
         self.genes, reached = next_population(
             self.genes, fitness, u[: n_children * 4].reshape(n_children, 4), u[n_children * 4 :],
             c.crossover, c.mutation, c.n_input_mfs, c.n_output_mfs,
