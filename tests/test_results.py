@@ -146,6 +146,11 @@ def test_fcl_carries_the_controller():
     assert "TERM near := (0.000000, 1) (2.500000, 0);" in text
 
 
+def shown_generations(lines: list[str]) -> list[int]:
+    """The generation numbers of the monitor's generation lines, in order."""
+    return [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
+
+
 def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     workers(1)
     args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
@@ -163,11 +168,11 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
         coordinator.send_signal(signal.SIGINT)
         assert coordinator.wait(timeout=60) == 130
         out, err = rest_of_output(monitor, timeout=60)
-        assert monitor.returncode == 0, err
+        assert monitor.returncode == 0, (err, out)
     finally:
         stop_processes([p for p in (coordinator, monitor) if p is not None])
     lines += out.splitlines()
-    generations = [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
+    generations = shown_generations(lines)
     assert generations == list(range(len(generations))), lines  # history then live: no gaps, no repeats
     assert len(generations) >= 6 and lines[-1].strip() == "watched  stopped"
 
@@ -230,7 +235,7 @@ def test_monitor_recovers_records_its_subscription_missed(router, namespace, ses
     finally:
         stop_processes([monitor])
     assert monitor.returncode == 0, err
-    shown = [int(line.split(" gen ")[1].split()[0]) for line in out.splitlines() if " gen " in line]
+    shown = shown_generations(out.splitlines())
     assert shown == ([3, 4, 5, 6] if kept else [6]) and out.splitlines()[-1] == "lost  stopped"
     assert ("generations 3..5 missed" in err) == (not kept)
 
