@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 
-from coordinator.config import from_dict
-from coordinator.dispatch import ZenohEvaluator
-from coordinator.evaluate import InProcessEvaluator, TrialSpec
-from coordinator.evolve import trial_spec
-from coordinator.launch import free_loopback_port, start_local_workers, stop_processes
-from coordinator.operators import trial_seeds
+from coordinator.engines.operators import trial_seeds
+from coordinator.evaluation.dispatch import ZenohEvaluator
+from coordinator.evaluation.evaluate import InProcessEvaluator, TrialSpec
+from coordinator.evaluation.launch import free_loopback_port, start_local_workers, stop_processes
+from coordinator.runs.config import from_dict
+from coordinator.runs.evolve import trial_spec
 from shared import zenoh_config
 from shared.sim import run_trials
 

@@ -13,10 +13,10 @@ import argparse
 import statistics
 import time
 
-from coordinator.config import from_dict
-from coordinator.evaluate import InProcessEvaluator
-from coordinator.evolve import trial_spec
-from coordinator.operators import trial_seeds
+from coordinator.engines.operators import trial_seeds
+from coordinator.evaluation.evaluate import InProcessEvaluator
+from coordinator.runs.config import from_dict
+from coordinator.runs.evolve import trial_spec
 
 
 def main() -> None:

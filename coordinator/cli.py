@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.dispatch import EvaluationError
-from coordinator.evaluate import Interrupted
+from coordinator.evaluation.dispatch import EvaluationError
+from coordinator.evaluation.evaluate import Interrupted
 from shared import zenoh_config
 from shared.maze import Maze
 from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES, check_namespace, run_id_for
@@ -42,7 +42,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
     A rule set saved by a run is replayed with that run's robot, fuzzy system and trial length.
     """
-    from coordinator.results import load_saved
+    from coordinator.results.saved import load_saved
 
     _check_flags(args, positive=("rules",), non_negative=("seed",))
 
@@ -65,7 +65,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
     result = run_trial(rules, maze, start=start, seed=args.seed, **settings)
     print(f"{maze.name}/{start}: {result.summary(settings.get('robot'))}")
     if args.output:
-        from coordinator.figures import save_trial_figure
+        from coordinator.results.figures import save_trial_figure
 
         robot = settings.get("robot")
         title = _trial_title(label, maze, start, result, robot.dt if robot else 0.1)
@@ -74,8 +74,8 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from coordinator.figures import save_trial_figure
-    from coordinator.results import load_saved, step_strengths
+    from coordinator.results.figures import save_trial_figure
+    from coordinator.results.saved import load_saved, step_strengths
     from shared.fuzzy import FuzzyController
 
     saved = load_saved(args.run, args.generation)
@@ -108,8 +108,8 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from coordinator.figures import fitness_labels, save_fitness_figure
-    from coordinator.rundir import RunDirectory
+    from coordinator.results.figures import fitness_labels, save_fitness_figure
+    from coordinator.runs.rundir import RunDirectory
 
     runs = {}
     for label, run in zip(fitness_labels(args.runs), args.runs):
@@ -122,8 +122,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_rules(args: argparse.Namespace) -> int:
-    from coordinator.export import rule_words
-    from coordinator.results import load_saved
+    from coordinator.results.export import rule_words
+    from coordinator.results.saved import load_saved
     from shared.fuzzy import FuzzySystem
 
     saved = load_saved(args.source, args.generation)
@@ -145,8 +145,8 @@ def cmd_rules(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from coordinator.export import to_fcl, to_fll
-    from coordinator.results import load_saved
+    from coordinator.results.export import to_fcl, to_fll
+    from coordinator.results.saved import load_saved
     from shared.fuzzy import FuzzySystem
 
     saved = load_saved(args.source, args.generation)
@@ -158,7 +158,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_maze_show(args: argparse.Namespace) -> int:
-    from coordinator.figures import save_maze_figure
+    from coordinator.results.figures import save_maze_figure
 
     maze = Maze.resolve(args.maze)
     print(f"wrote {save_maze_figure(maze, args.output)}")
@@ -167,19 +167,19 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
 
 def _make_evaluator(args: argparse.Namespace, spec, stop, say):
     if args.in_process:
-        from coordinator.evaluate import InProcessEvaluator
+        from coordinator.evaluation.evaluate import InProcessEvaluator
 
         return InProcessEvaluator(spec)
-    from coordinator.launch import start_zenoh_evaluator
+    from coordinator.evaluation.launch import start_zenoh_evaluator
 
     return start_zenoh_evaluator(args, spec, lambda: stop.requested, say)
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
-    from coordinator import config as run_config
-    from coordinator.evolve import StopFlag, evolve, open_run, trial_spec
-    from coordinator.progress import GenerationProgress
-    from coordinator.rundir import RunDirectory
+    from coordinator.runs import config as run_config
+    from coordinator.runs.evolve import StopFlag, evolve, open_run, trial_spec
+    from coordinator.runs.progress import GenerationProgress
+    from coordinator.runs.rundir import RunDirectory
 
     _check_flags(
         args,
@@ -230,7 +230,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             try:
                 evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
                 if hasattr(evaluator, "session"):
-                    from coordinator.dispatch import RunPublisher
+                    from coordinator.evaluation.dispatch import RunPublisher
 
                     about = {
                         "algorithm": s.algorithm,
@@ -294,14 +294,14 @@ def _check_flags(
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from worker.run import run_worker
+    from worker.cli import run_worker
 
     _check_flags(args, positive=("capacity", "max_request_bytes"))
     return run_worker(args)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from coordinator.launch import run_router
+    from coordinator.evaluation.launch import run_router
 
     return run_router(args)
 
@@ -312,7 +312,7 @@ def _network_session(args: argparse.Namespace, what: str):
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
-    from coordinator.monitor import monitor
+    from coordinator.results.monitor import monitor
 
     _check_flags(args, positive=("give_up",))
     with _network_session(args, "monitor") as session:
@@ -322,7 +322,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 def cmd_workers(args: argparse.Namespace) -> int:
     import json
 
-    from coordinator.launch import list_workers
+    from coordinator.evaluation.launch import list_workers
 
     with _network_session(args, "workers") as session:
         workers = list_workers(session, args.namespace)

@@ -10,7 +10,7 @@ import uuid
 import pytest
 import zenoh
 
-from coordinator.launch import free_loopback_port, stop_processes
+from coordinator.evaluation.launch import free_loopback_port, stop_processes
 from shared import zenoh_config
 from shared.protocol import alive_pattern
 from tests.helpers import spawn

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from coordinator.launch import free_loopback_port, stop_processes
+from coordinator.evaluation.launch import free_loopback_port, stop_processes
 from shared import zenoh_config
 from tests.helpers import animat, spawn
 

@@ -11,7 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from coordinator.launch import stop_processes
+from coordinator.evaluation.launch import stop_processes
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.protocol import (
@@ -328,7 +328,7 @@ def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
 
 
 def test_worker_waiting_for_a_router_stops_on_sigterm():
-    from coordinator.launch import free_loopback_port
+    from coordinator.evaluation.launch import free_loopback_port
 
     proc = spawn("worker", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}")  # no router there
     try:

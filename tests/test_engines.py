@@ -2,10 +2,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from coordinator import mich1, pitt1
-from coordinator.mich1 import Mich1, Mich1Config
-from coordinator.operators import mutate, mutate_rest, trial_seeds
-from coordinator.pitt1 import Pitt1, Pitt1Config
+from coordinator.engines import mich1, pitt1
+from coordinator.engines.mich1 import Mich1, Mich1Config
+from coordinator.engines.operators import mutate, mutate_rest, trial_seeds
+from coordinator.engines.pitt1 import Pitt1, Pitt1Config
 from shared.rules import random_rule_set, validate_rule_sets
 from shared.sim import TrialResult
 

@@ -15,11 +15,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from coordinator.config import RunConfig, RunSettings, from_dict, load
-from coordinator.evaluate import InProcessEvaluator
-from coordinator.evolve import evolve, open_run, trial_spec
-from coordinator.launch import free_loopback_port
-from coordinator.rundir import RunDirectory
+from coordinator.evaluation.evaluate import InProcessEvaluator
+from coordinator.evaluation.launch import free_loopback_port
+from coordinator.runs.config import RunConfig, RunSettings, from_dict, load
+from coordinator.runs.evolve import evolve, open_run, trial_spec
+from coordinator.runs.rundir import RunDirectory
 from tests.helpers import animat, fitness_columns, spawn
 
 
@@ -228,7 +228,7 @@ def test_pitt1_learns_the_corridor_within_20_generations():
 
 
 def _first_adequate(config, engine, evaluator):
-    from coordinator.operators import trial_seeds
+    from coordinator.engines.operators import trial_seeds
     from shared.sim import is_adequate
 
     for generation in range(config.run.generations):
@@ -242,7 +242,7 @@ def _first_adequate(config, engine, evaluator):
 
 @pytest.mark.slow
 def test_mich1_improves_its_best_fitness_over_30_generations():
-    from coordinator.operators import trial_seeds
+    from coordinator.engines.operators import trial_seeds
 
     improved = 0
     for seed in range(5):

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from coordinator.launch import stop_processes
+from coordinator.evaluation.launch import stop_processes
 from tests.helpers import fitness_columns
 
 

@@ -9,9 +9,9 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from coordinator.dispatch import RunPublisher
-from coordinator.export import rule_words, steering_words, to_fcl, to_fll
-from coordinator.launch import stop_processes
+from coordinator.evaluation.dispatch import RunPublisher
+from coordinator.evaluation.launch import stop_processes
+from coordinator.results.export import rule_words, steering_words, to_fcl, to_fll
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.protocol import run_key
 from shared.rules import random_rule_set, save_rule_set
@@ -64,7 +64,7 @@ def test_plot_one_and_several_runs(tmp_path, run):
     assert_image(out)
     other = tmp_path / "elsewhere" / run.name  # same directory name, a different run
     animat("evolve", "--algorithm", "mich1", "--generations", 5, "--in-process", "--quiet", "--out", other)
-    from coordinator.figures import fitness_labels
+    from coordinator.results.figures import fitness_labels
 
     assert fitness_labels([str(run), str(other)]) == [str(run), str(other)]
     assert fitness_labels([str(run), str(tmp_path / "x")]) == [run.name, "x"]

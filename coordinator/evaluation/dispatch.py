@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from coordinator.evaluate import Interrupted, TrialSpec
+from coordinator.evaluation.evaluate import Interrupted, TrialSpec
 from shared.protocol import (
     PROTOCOL_VERSION,
     ProtocolError,

@@ -3,7 +3,7 @@
 An evaluator takes rule sets (B, R, 6) and their seeds (B,) and returns B
 TrialResults in the same order. :class:`InProcessEvaluator` runs them through
 the batched ``run_trials`` inside the coordinator (the no-network mode); the
-zenoh evaluator (``coordinator.dispatch``) sends them to workers. Both honour
+zenoh evaluator (``coordinator.evaluation.dispatch``) sends them to workers. Both honour
 the same trial contract, fixed per run by a :class:`TrialSpec`.
 """
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.engine import Engine, read_only_view
-from coordinator.operators import (
+from coordinator.engines.engine import Engine, read_only_view
+from coordinator.engines.operators import (
     check_positive,
     check_probability,
     jit,

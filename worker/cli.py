@@ -11,7 +11,7 @@ import threading
 from shared import zenoh_config
 from shared.protocol import PROTOCOL_VERSION, WorkerInfo, check_name
 from worker.serve import Worker
-from worker.simulated import SimulatedBackend
+from worker.sim.backend import SimulatedBackend
 
 
 def run_worker(args: argparse.Namespace) -> int:

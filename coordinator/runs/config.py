@@ -13,9 +13,9 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from coordinator.mich1 import Mich1, Mich1Config
-from coordinator.operators import check_positive
-from coordinator.pitt1 import Pitt1, Pitt1Config
+from coordinator.engines.mich1 import Mich1, Mich1Config
+from coordinator.engines.operators import check_positive
+from coordinator.engines.pitt1 import Pitt1, Pitt1Config
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.sim import ADEQUATE_FRACTION, MAX_STEPS, Robot

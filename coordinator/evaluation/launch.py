@@ -21,8 +21,8 @@ import time
 import msgpack
 import zenoh
 
-from coordinator.dispatch import EvaluationError, ZenohEvaluator
-from coordinator.evaluate import TrialSpec
+from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
+from coordinator.evaluation.evaluate import TrialSpec
 from shared import zenoh_config
 from shared.protocol import WorkerInfo, alive_pattern, info_key
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.engine import Engine, read_only_view
-from coordinator.operators import check_positive, check_probability, jit, mutate_rest, pick
+from coordinator.engines.engine import Engine, read_only_view
+from coordinator.engines.operators import check_positive, check_probability, jit, mutate_rest, pick
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 

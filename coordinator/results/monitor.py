@@ -21,7 +21,7 @@ from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
 
-from coordinator.launch import list_workers
+from coordinator.evaluation.launch import list_workers
 from shared.protocol import run_key
 
 

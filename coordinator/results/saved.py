@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator import config as run_config
-from coordinator.config import RunConfig
-from coordinator.rundir import RunDirectory
+from coordinator.runs import config as run_config
+from coordinator.runs.config import RunConfig
+from coordinator.runs.rundir import RunDirectory
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.maze import Maze
 from shared.rules import load_rule_set

@@ -1,0 +1,1 @@
+"""Results: loading saved runs, figures, controller export and the live monitor."""

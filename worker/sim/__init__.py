@@ -1,0 +1,1 @@
+"""The simulated worker backend: trials in the compiled simulator."""
