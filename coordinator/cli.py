@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
 from shared import zenoh_config
@@ -165,14 +166,14 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_evaluator(args: argparse.Namespace, spec, stop, say):
+def _make_evaluator(args: argparse.Namespace, spec, stop, say, evaluate_on: str = "sim"):
     if args.in_process:
         from coordinator.evaluation.evaluate import InProcessEvaluator
 
         return InProcessEvaluator(spec)
     from coordinator.evaluation.launch import start_zenoh_evaluator
 
-    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say)
+    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say, evaluate_on)
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -183,12 +184,22 @@ def cmd_evolve(args: argparse.Namespace) -> int:
 
     _check_flags(
         args,
-        positive=("workers", "batch_size", "timeout", "generations", "target_fitness"),
+        positive=(
+            "workers",
+            "batch_size",
+            "timeout",
+            "sim_timeout",
+            "robot_timeout",
+            "generations",
+            "target_fitness",
+        ),
         non_negative=("wait_workers", "wait_router", "seed"),
     )
+    network = zenoh_config.uses_network(args)
     if args.resume:
         run_dir = RunDirectory(args.resume)
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
+        routing.check_reachable(config.run.evaluate_on, args.in_process, network)
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -198,9 +209,11 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "until_adequate": args.until_adequate or None,
             "target_fitness": args.target_fitness,
+            "evaluate_on": args.evaluate_on,
         }
         config = run_config.load(args.config, overrides)
         s = config.run
+        routing.check_reachable(s.evaluate_on, args.in_process, network)
         out = (
             args.out or f"runs/{s.algorithm}-{config.maze.name}-seed{s.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
         )
@@ -228,7 +241,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     publisher.record(record)
 
             try:
-                evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say)
+                evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say, s.evaluate_on)
                 if hasattr(evaluator, "session"):
                     from coordinator.evaluation.dispatch import RunPublisher
 
@@ -389,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
     p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
+    routing.add_arguments(p)
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_evolve)
 

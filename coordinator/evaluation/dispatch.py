@@ -70,7 +70,11 @@ class _Worker:
 
 
 class ZenohEvaluator:
-    """Evaluates candidates on the workers reachable through ``session``."""
+    """Evaluates candidates on the workers reachable through ``session``.
+
+    kinds: the worker kinds it sends work to (None: every kind). Seconds per query: ``timeout``
+    for every kind, else ``timeouts[kind]``, else :func:`default_timeout`.
+    """
 
     def __init__(
         self,
@@ -87,6 +91,8 @@ class ZenohEvaluator:
         say: Callable[[str], None] = lambda msg: print(f"animat: {msg}", file=sys.stderr),
         on_close: Callable[[], None] = lambda: None,
         waiting: str | None = None,
+        kinds: frozenset[str] | None = None,
+        timeouts: dict[str, float] | None = None,
     ) -> None:
         self.session = session
         self.spec = spec
@@ -99,7 +105,11 @@ class ZenohEvaluator:
         self.stop = stop
         self.say = say
         self.on_close = on_close
-        self.waiting = waiting or f"no workers alive on {alive_pattern(namespace)}: waiting for one to join"
+        self.kinds = kinds
+        self.timeouts = timeouts or {}
+        of_kind = "" if kinds is None else " or ".join(sorted(kinds)) + " "
+        pattern = alive_pattern(namespace)
+        self.waiting = waiting or f"no {of_kind}workers alive on {pattern}: waiting for one to join"
         self.workers: dict[str, _Worker] = {}
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
@@ -146,6 +156,8 @@ class ZenohEvaluator:
                         f"ignoring worker {info.worker_id}: protocol {info.protocol}, not {PROTOCOL_VERSION}"
                     )
                 return
+            if self.kinds is not None and info.kind not in self.kinds:
+                return  # another kind's worker: this run never sends it work (coordinator.evaluation.routing)
             self.workers.setdefault(info.worker_id, _Worker(info))
             return
         gone = self.workers.pop(info.worker_id, None)
@@ -297,7 +309,8 @@ class ZenohEvaluator:
         )
         self._queries[qid] = _Query(worker.info.worker_id, batch)
         worker.inflight.add(qid)
-        timeout = self.timeout or default_timeout(worker.info.kind, len(batch), s)
+        kind = worker.info.kind
+        timeout = self.timeout or self.timeouts.get(kind) or default_timeout(kind, len(batch), s)
         reply, done = self._on_reply(qid)
         self.session.get(
             eval_key(self.namespace, worker.info.worker_id),

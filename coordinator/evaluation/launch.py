@@ -21,6 +21,7 @@ import time
 import msgpack
 import zenoh
 
+from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import TrialSpec
 from shared import zenoh_config
@@ -74,8 +75,13 @@ def stop_processes(processes: list[subprocess.Popen], grace: float = 10.0) -> No
             p.wait()
 
 
-def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) -> ZenohEvaluator:
-    """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network."""
+def start_zenoh_evaluator(
+    args: argparse.Namespace, spec: TrialSpec, stop, say, evaluate_on: str = "sim"
+) -> ZenohEvaluator:
+    """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network.
+
+    It sends work only to workers of the kind ``evaluate_on`` (sim, robot, or any).
+    """
     processes: list[subprocess.Popen] = []
     waiting = None
     if zenoh_config.uses_network(args):
@@ -113,6 +119,8 @@ def start_zenoh_evaluator(args: argparse.Namespace, spec: TrialSpec, stop, say) 
         say=say,
         on_close=close,
         waiting=waiting,
+        kinds=routing.kinds_for(evaluate_on),
+        timeouts=routing.timeouts_from(args),
     )
 
 

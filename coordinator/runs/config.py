@@ -1,7 +1,8 @@
 """A run's configuration: TOML sections -> validated dataclasses, and back to plain data.
 
 Sections (every key optional; SPEC.md's values are the defaults; see docs/config.md):
-``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness;
+``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness,
+evaluate_on;
 ``[pitt1]`` / ``[mich1]`` the engine parameters; ``[robot]`` the simulated robot;
 ``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps.
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 from coordinator.engines.mich1 import Mich1, Mich1Config
 from coordinator.engines.operators import check_positive
 from coordinator.engines.pitt1 import Pitt1, Pitt1Config
+from coordinator.evaluation.routing import EVALUATE_ON
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.sim import ADEQUATE_FRACTION, MAX_STEPS, Robot
@@ -40,6 +42,7 @@ class RunSettings:
     seed: int = 0
     until_adequate: bool = False
     target_fitness: float | None = None
+    evaluate_on: str = "sim"
 
     def __post_init__(self) -> None:
         for name, kinds, what in (
@@ -61,6 +64,8 @@ class RunSettings:
         check_positive("run.generations", self.generations)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"run.seed must be a non-negative integer, got {self.seed!r}")
+        if self.evaluate_on not in EVALUATE_ON:
+            raise ValueError(f"run.evaluate_on must be one of {', '.join(EVALUATE_ON)}, got {self.evaluate_on!r}")
 
 
 @dataclass(frozen=True)
