@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.engines.mich1 import CREDITS
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
@@ -212,6 +213,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             "evaluate_on": args.evaluate_on,
         }
         config = run_config.load(args.config, overrides)
+        if args.credit:
+            config = run_config.with_credit(config, args.credit)
         s = config.run
         routing.check_reachable(s.evaluate_on, args.in_process, network)
         out = (
@@ -379,6 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="TOML config file (docs/config.md); flags override its [run] keys")
     p.add_argument("--out", help="run directory (default runs/ALGORITHM-MAZE-seedS-TIME)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
+    p.add_argument(
+        "--credit",
+        choices=CREDITS,
+        help="Mich1 credit assignment, replaces mich1.credit (default zcs; paper: the paper's activity × D)",
+    )
     p.add_argument("--until-adequate", action="store_true", help="stop at the first adequate rule set")
     p.add_argument("--target-fitness", type=float, help="stop when a rule set reaches this fitness (m)")
     p.add_argument("--in-process", action="store_true", help="evaluate inside this process (no zenoh)")

@@ -152,23 +152,96 @@ def centroid_many(strengths, centres, out):
 
 
 @_jit
-def _strengths(rules, mu, cutoff, act, agg):
-    """Firing strengths of rules (R, 6) given memberships mu (S, M).
+def _strengths(rules, mu, cutoff, act, agg, w):
+    """Firing strengths of rules (R, 6) given memberships mu (S, M); returns how many take part.
 
-    Adds taking-part strengths (>= cutoff) to ``act`` (R,) and writes each
-    output MF's max taking-part strength to ``agg`` (K,).
+    Writes each rule's taking-part strength (>= cutoff, else 0) to ``w`` (R,), adds
+    it to ``act`` (R,) and writes each output MF's max taking-part strength to ``agg`` (K,).
     """
     agg[:] = 0.0
     n_sensors = mu.shape[0]
+    taking = 0
     for r in range(rules.shape[0]):
-        w = mu[0, rules[r, 0] - 1]
+        v = mu[0, rules[r, 0] - 1]
         for s in range(1, n_sensors):
-            w *= mu[s, rules[r, s] - 1]
-        if w >= cutoff:
-            act[r] += w
+            v *= mu[s, rules[r, s] - 1]
+        if v >= cutoff:
+            taking += 1
+            w[r] = v
+            act[r] += v
             k = rules[r, n_sensors] - 1
-            if w > agg[k]:
-                agg[k] = w
+            if v > agg[k]:
+                agg[k] = v
+        else:
+            w[r] = 0.0
+    return taking
+
+
+@_jit
+def situation(mu):
+    """The situation code of memberships mu (S, M): sum over sensors s of (argmax_m mu[s]) * M**s.
+
+    Per sensor the MF of highest membership (the lower id on a tie), as one base-M number.
+    """
+    code = 0
+    scale = 1
+    for s in range(mu.shape[0]):
+        best = 0
+        for m in range(1, mu.shape[1]):
+            if mu[s, m] > mu[s, best]:
+                best = m
+        code += best * scale
+        scale *= mu.shape[1]
+    return code
+
+
+@_jit
+def _credit_step(progress, w, gain):
+    """Progress credit of one step: each taking-part strength w (R,) times the step's gain in D (m)."""
+    if gain > 0.0:
+        for r in range(w.shape[0]):
+            if w[r] > 0.0:
+                progress[r] += w[r] * gain
+
+
+@_jit
+def _blame(recent, n, window, blame):
+    """Blame (R,) += the taking-part strengths of the last min(n, window) of n steps, oldest first.
+
+    recent: (window, R) ring buffer, step t in row t % window.
+    """
+    for t in range(max(0, n - window), n):
+        row = recent[t % window]
+        for r in range(row.shape[0]):
+            blame[r] += row[r]
+
+
+@_jit
+def credit_many(strengths, distance, collided, cutoff, window, mu, progress, blame, situations):
+    """The trial loop's credit fields from per-step records, with the trial loop's arithmetic.
+
+    strengths: (T, R) raw firing strengths per step; distance: (T,) straight-line distance (m)
+    from the start after each step; mu: (T, S, M) input memberships per step (M = 0: no
+    situations). Outputs progress (R,), blame (R,), situations (T,) as ``trials`` does.
+    """
+    n_steps, n_rules = strengths.shape
+    recent = np.zeros((max(window, 1), n_rules))
+    w = np.empty(n_rules)
+    reach = 0.0
+    for n in range(n_steps):
+        row = recent[n % window] if window > 0 else w
+        taking = 0
+        for r in range(n_rules):
+            v = strengths[n, r]
+            row[r] = v if v >= cutoff else 0.0
+            if v >= cutoff:
+                taking += 1
+        situations[n] = situation(mu[n]) if taking == 0 and mu.shape[2] > 0 else -1
+        new_reach = max(reach, distance[n])
+        _credit_step(progress, row, new_reach - reach)
+        reach = new_reach
+    if collided and window > 0:
+        _blame(recent, n_steps, window, blame)
 
 
 @_jit
@@ -192,12 +265,13 @@ def steer_many(rules, distances, input_centres, output_centres, cutoff, out):
     n_sensors = distances.shape[1]
     mu = np.empty((n_sensors, input_centres.shape[0]))
     act = np.zeros(rules.shape[0])
+    w = np.empty(rules.shape[0])
     agg = np.empty(output_centres.shape[0])
     pts = np.empty(5)
     for i in range(distances.shape[0]):
         for s in range(n_sensors):
             memberships(distances[i, s], input_centres, mu[s])
-        _strengths(rules, mu, cutoff, act, agg)
+        _strengths(rules, mu, cutoff, act, agg, w)
         out[i] = centroid(agg, output_centres, pts)
 
 
@@ -242,12 +316,21 @@ def trials(
     steps,
     activity,
     trajectory,
+    blame_window,
+    progress,
+    blame,
+    situations,
 ):
     """Run one trial per rule set (B, R, 6) from ``start`` (x, y, heading).
 
     robot: (speed, dt, max_turn_rate, radius, max_range). noise: (B, T, S)
     additive sensor noise (T = 0: none). Outputs: distance (B,), collided (B,),
     steps (B,), activity (B, R), trajectory (B, T', 3) float32 (T' = 0: not recorded).
+    Credit outputs (Mich1): progress (B, R), per rule the sum over steps of its
+    taking-part strength times the step's gain in D (m); blame (B, R), after a
+    collision the sum of its taking-part strengths over the last ``blame_window``
+    steps; situations (B, max_steps), per step the ``situation`` code of a step on
+    which no rule took part, else -1.
     """
     speed, dt, max_turn_rate, radius, max_range = robot[0], robot[1], robot[2], robot[3], robot[4]
     n_sensors = angles.shape[0]
@@ -256,10 +339,15 @@ def trials(
     pts = np.empty(5)
     noisy = noise.shape[1] > 0
     record = trajectory.shape[1] > 0
+    recent = np.zeros((max(blame_window, 1), rule_sets.shape[1]))
+    w = np.empty(rule_sets.shape[1])
     for b in range(rule_sets.shape[0]):
         rules = rule_sets[b]
         act = activity[b]
         act[:] = 0.0
+        progress[b, :] = 0.0
+        blame[b, :] = 0.0
+        situations[b, :] = -1
         x, y, psi = start[0], start[1], start[2]
         reach = 0.0
         hit = False
@@ -270,10 +358,14 @@ def trials(
                 if noisy:
                     d = min(max(d + noise[b, n, s], 0.0), max_range)
                 memberships(d, input_centres, mu[s])
-            _strengths(rules, mu, cutoff, act, agg)
+            row = recent[n % blame_window] if blame_window > 0 else w
+            if _strengths(rules, mu, cutoff, act, agg, row) == 0:
+                situations[b, n] = situation(mu)
             theta = centroid(agg, output_centres, pts)
             x, y, psi = move(x, y, psi, theta, speed, dt, max_turn_rate)
-            reach = max(reach, math.hypot(x - start[0], y - start[1]))
+            new_reach = max(reach, math.hypot(x - start[0], y - start[1]))
+            _credit_step(progress[b], row, new_reach - reach)
+            reach = new_reach
             if record:
                 trajectory[b, n, 0] = x
                 trajectory[b, n, 1] = y
@@ -282,6 +374,8 @@ def trials(
             if clearance(x, y, width, height, boxes) <= radius:
                 hit = True
                 break
+        if hit and blame_window > 0:
+            _blame(recent, n, blame_window, blame[b])
         distance[b] = reach
         collided[b] = hit
         steps[b] = n

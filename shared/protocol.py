@@ -17,12 +17,13 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
+from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
-from shared.rules import validate_rule_set
+from shared.rules import N_SENSORS, validate_rule_set
 from shared.sim import Robot, TrialResult
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 DEFAULT_NAMESPACE = "animat"
 MAX_REQUEST_BYTES = 4 * 1024 * 1024
 """Default largest request a worker accepts (bytes); a Pitt1 generation is ~15 kB."""
@@ -122,6 +123,7 @@ class Request:
     max_steps: int
     trajectories: bool = True
     request_id: str = ""
+    blame_window: int = BLAME_WINDOW
 
 
 def encode_request(req: Request) -> bytes:
@@ -138,6 +140,7 @@ def encode_request(req: Request) -> bytes:
             "fuzzy": dataclasses.asdict(req.fuzzy),
             "max_steps": int(req.max_steps),
             "trajectories": bool(req.trajectories),
+            "blame_window": int(req.blame_window),
         },
         use_bin_type=True,
     )
@@ -208,6 +211,9 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
     max_steps = _field(doc, "max_steps", int)
     if not 1 <= max_steps <= 1_000_000:
         raise ProtocolError(f"max_steps must lie in 1..1000000, got {max_steps}")
+    blame_window = _optional(doc, "blame_window", int, BLAME_WINDOW)
+    if isinstance(blame_window, bool) or not 0 <= blame_window <= 1_000_000:
+        raise ProtocolError(f"blame_window must lie in 0..1000000, got {blame_window}")
     return Request(
         rule_sets=rule_sets,
         seeds=np.array(seeds, dtype=np.int64),
@@ -218,6 +224,7 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
         max_steps=max_steps,
         trajectories=_optional(doc, "trajectories", bool, True),
         request_id=_optional(doc, "request_id", str, ""),
+        blame_window=blame_window,
     )
 
 
@@ -250,6 +257,10 @@ def encode_reply(request_id: str, worker_id: str, outcomes: list[TrialResult | s
                     "seed": out.seed,
                     "activity": out.activity.astype("<f8").tobytes(),
                     "trajectory": out.trajectory.astype("<f4").tobytes(),
+                    "progress": out.progress.astype("<f8").tobytes(),
+                    "blame": out.blame.astype("<f8").tobytes(),
+                    "uncovered": out.uncovered.astype("<i4").tobytes(),
+                    "uncovered_steps": out.uncovered_steps.astype("<i4").tobytes(),
                 }
             )
     doc = {
@@ -287,6 +298,12 @@ def decode_reply(payload: bytes, n_candidates: int, max_bytes: int = 1 << 30) ->
                     activity=np.frombuffer(r["activity"], dtype="<f8").copy(),
                     trajectory=trajectory,
                     seed=int(r["seed"]),
+                    progress=np.frombuffer(r["progress"], dtype="<f8").copy(),
+                    blame=np.frombuffer(r["blame"], dtype="<f8").copy(),
+                    uncovered=np.frombuffer(r["uncovered"], dtype="<i4")
+                    .reshape(-1, N_SENSORS)
+                    .astype(np.int64),
+                    uncovered_steps=np.frombuffer(r["uncovered_steps"], dtype="<i4").astype(np.int64),
                 )
             )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -12,11 +12,12 @@ result is bit-identical to running that rule set alone.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from shared import kernel
+from shared.credit import BLAME_WINDOW, uncovered_situations
 from shared.fuzzy import FuzzySystem
 from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
 from shared.rules import N_SENSORS, validate_rule_sets
@@ -64,6 +65,8 @@ class TrialResult:
     trajectory: (steps, 3) float32, the pose (x m, y m, heading rad) after each step;
         empty (0, 3) when not recorded.
     seed: the seed of the trial's sensor noise.
+    progress, blame, uncovered, uncovered_steps: the per-rule credit of the trial, as
+        ``shared.credit.Credit`` describes (empty when a trial did not report them).
     """
 
     distance: float
@@ -73,6 +76,10 @@ class TrialResult:
     activity: np.ndarray
     trajectory: np.ndarray
     seed: int = 0
+    progress: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    blame: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    uncovered: np.ndarray = field(default_factory=lambda: np.zeros((0, N_SENSORS), np.int64))
+    uncovered_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def summary(self, robot: Robot | None = None) -> str:
         """One line: D, fitness, survival, steps and active rules."""
@@ -117,8 +124,12 @@ def run_trials(
     fuzzy: FuzzySystem | None = None,
     max_steps: int = MAX_STEPS,
     record_trajectory: bool = True,
+    blame_window: int = BLAME_WINDOW,
 ) -> list[TrialResult]:
-    """Trials of rule sets (B, R, 6) in lock-step, one seed (B,) each (default 0)."""
+    """Trials of rule sets (B, R, 6) in lock-step, one seed (B,) each (default 0).
+
+    blame_window: steps before a collision whose taking-part rules are blamed (``blame``).
+    """
     robot = robot or Robot()
     fuzzy = fuzzy or FuzzySystem()
     rule_sets = validate_rule_sets(rule_sets, n_input_mfs=fuzzy.n_input_mfs, n_output_mfs=fuzzy.n_output_mfs)
@@ -128,6 +139,8 @@ def run_trials(
         raise ValueError(f"need one seed per rule set: {n_batch} rule sets, seeds {seeds.shape}")
     if max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if blame_window < 0:
+        raise ValueError(f"blame_window must be >= 0 steps, got {blame_window}")
     x0, y0, psi0 = maze.start_pose(start)
     if maze.clearance(x0, y0) <= robot.radius:
         raise ValueError(
@@ -152,6 +165,9 @@ def run_trials(
     steps = np.zeros(n_batch, dtype=np.int64)
     activity = np.zeros((n_batch, n_rules))
     trajectory = np.zeros((n_batch, max_steps if record_trajectory else 0, 3), dtype=np.float32)
+    progress = np.zeros((n_batch, n_rules))
+    blame = np.zeros((n_batch, n_rules))
+    situations = np.empty((n_batch, max_steps), dtype=np.int64)
     kernel.trials(
         rule_sets,
         np.array([x0, y0, psi0]),
@@ -169,8 +185,12 @@ def run_trials(
         steps,
         activity,
         trajectory,
+        int(blame_window),
+        progress,
+        blame,
+        situations,
     )
-    return [
+    results = [
         TrialResult(
             distance=float(distance[b]),
             fitness=float(distance[b]),
@@ -179,6 +199,13 @@ def run_trials(
             activity=activity[b].copy(),
             trajectory=trajectory[b, : steps[b] if record_trajectory else 0].copy(),
             seed=int(seeds[b]),
+            progress=progress[b].copy(),
+            blame=blame[b].copy(),
         )
         for b in range(n_batch)
     ]
+    for b, result in enumerate(results):
+        result.uncovered, result.uncovered_steps = uncovered_situations(
+            situations[b, : steps[b]], fuzzy.n_input_mfs
+        )
+    return results

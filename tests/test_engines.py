@@ -10,8 +10,9 @@ from shared.rules import random_rule_set, validate_rule_sets
 from shared.sim import TrialResult
 
 
-def fake_results(fitness, n_rules=50, activity=None):
-    """TrialResults carrying the given fitness (= D) and per-rule activity."""
+def fake_results(fitness, n_rules=50, activity=None, seed=0):
+    """TrialResults carrying the given fitness (= D) and per-rule activity; random credit fields."""
+    rng = np.random.default_rng(seed)
     return [
         TrialResult(
             distance=float(f),
@@ -20,6 +21,10 @@ def fake_results(fitness, n_rules=50, activity=None):
             steps=10,
             activity=np.ones(n_rules) if activity is None else activity,
             trajectory=np.zeros((0, 3), np.float32),
+            progress=rng.uniform(0, 0.1, n_rules),
+            blame=rng.uniform(0, 1, n_rules),
+            uncovered=rng.integers(1, 4, (5, 5)),
+            uncovered_steps=rng.integers(1, 50, 5),
         )
         for f in fitness
     ]
@@ -121,7 +126,7 @@ def test_pitt1_elite_survives_unchanged_first_in_next_generation():
 
 
 def test_mich1_keeps_exactly_its_50_best_rules():
-    engine = Mich1(seed=5)
+    engine = Mich1(Mich1Config(credit="paper"), seed=5)
     before = engine.ask()[0]
     assert before.shape == (200, 6)
     activity = np.random.default_rng(1).uniform(0, 100, 200)
@@ -134,17 +139,25 @@ def test_mich1_keeps_exactly_its_50_best_rules():
 
 def test_engines_never_produce_invalid_mf_ids_and_resume_from_state():
     rng = np.random.default_rng(6)
-    for engine_cls, n_results in ((Pitt1, 40), (Mich1, 1)):
-        engine = engine_cls(seed=7)
+    engines = [(Pitt1, None, 40)] + [(Mich1, Mich1Config(credit=credit), 1) for credit in mich1.CREDITS]
+    for engine_cls, config, n_results in engines:
+        engine = engine_cls(config, seed=7)
         for _ in range(15):
             candidates = engine.ask()
             validate_rule_sets(candidates)
             n_rules = candidates.shape[1]
-            results = fake_results(rng.uniform(0, 5, n_results), n_rules, rng.uniform(0, 9, n_rules))
+            results = fake_results(
+                rng.uniform(0, 5, n_results),
+                n_rules,
+                rng.uniform(0, 9, n_rules),
+                seed=int(rng.integers(1 << 30)),
+            )
             engine.tell(results)
         state = msgpack.unpackb(msgpack.packb(engine.state()), strict_map_key=False)
         twin = engine_cls.from_state(state)
-        results = fake_results(rng.uniform(0, 5, n_results), n_rules, rng.uniform(0, 9, n_rules))
+        results = fake_results(
+            rng.uniform(0, 5, n_results), n_rules, rng.uniform(0, 9, n_rules), seed=int(rng.integers(1 << 30))
+        )
         engine.tell(results)
         twin.tell(results)
         np.testing.assert_array_equal(engine.ask(), twin.ask())

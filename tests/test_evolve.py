@@ -240,6 +240,26 @@ def _first_adequate(config, engine, evaluator):
     return None
 
 
+@pytest.mark.parametrize("credit", ["zcs", "paper"])
+def test_a_resumed_mich1_run_equals_an_unstopped_one(tmp_path, credit):
+    doc = {"run": {"algorithm": "mich1", "seed": 3, "maze": "warehouse", "start": "closed"}}
+    doc["mich1"] = {"credit": credit}
+
+    def run(name, generations, resume=False):
+        run_dir = RunDirectory(tmp_path / name)
+        fresh = None if resume else from_dict(doc, {"generations": generations})
+        config, engine, totals = open_run(run_dir, fresh, generations=generations if resume else None)
+        evolve(run_dir, config, engine, totals, InProcessEvaluator(trial_spec(config)))
+        return run_dir
+
+    whole = run("whole", 12)
+    run("cut", 5)
+    cut = run("cut", 12, resume=True)
+    assert fitness_columns(cut.path) == fitness_columns(whole.path)
+    a, b = whole.read_checkpoint()["engine"], cut.read_checkpoint()["engine"]
+    assert a == b and len(a["strength"]) == 200
+
+
 @pytest.mark.slow
 def test_mich1_improves_its_best_fitness_over_30_generations():
     from coordinator.engines.operators import trial_seeds
@@ -377,3 +397,14 @@ def test_bad_numeric_flags_fail_at_once(tmp_path, flag, message):
     proc = animat("evolve", *flag, "--out", tmp_path / "run", check=False, timeout=60)
     assert proc.returncode == 2 and message in proc.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_credit_flag_picks_the_mich1_credit(tmp_path):
+    animat("evolve", "--algorithm", "mich1", "--credit", "paper", "--generations", 2, "--out", tmp_path / "p",
+           "--in-process", "--quiet")  # fmt: skip
+    assert json.loads((tmp_path / "p" / "config.json").read_text())["mich1"]["credit"] == "paper"
+    animat("evolve", "--algorithm", "mich1", "--generations", 2, "--out", tmp_path / "d",
+           "--in-process", "--quiet")  # fmt: skip
+    assert json.loads((tmp_path / "d" / "config.json").read_text())["mich1"]["credit"] == "zcs"
+    proc = animat("evolve", "--credit", "paper", "--out", tmp_path / "x", "--in-process", check=False)
+    assert proc.returncode == 2 and "--credit applies to mich1 only" in proc.stderr

@@ -24,10 +24,16 @@ from coordinator.engines.operators import check_positive, check_probability, jit
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 
+CREDITS = ("paper", "progress", "strength", "zcs")
+"""Mich1 credit assignments (docs/model.md, "Mich1 credit"): the paper's activity × D; per-trial
+progress minus blame; a persistent strength moved by progress minus blame; strength plus covering."""
+
 
 @dataclass(frozen=True)
 class Mich1Config:
-    """Table 3. rules: the population (rules in the one rule set); parents: rules kept."""
+    """Table 3 and the credit assignment. rules: the population (rules in the one rule set);
+    parents: rules kept; credit: one of CREDITS; rate: strength learning rate β; blame_weight:
+    λ, m of progress one unit of blame cancels; covering: most new rules per trial (zcs)."""
 
     rules: int = 200
     parents: int = 50
@@ -35,14 +41,27 @@ class Mich1Config:
     mutation: float = 0.01
     n_input_mfs: int = N_INPUT_MFS
     n_output_mfs: int = N_OUTPUT_MFS
+    credit: str = "zcs"
+    rate: float = 0.5
+    blame_weight: float = 0.01
+    covering: int = 10
 
     def __post_init__(self) -> None:
         check_positive("mich1.rules", self.rules)
         check_positive("mich1.parents", self.parents)
         check_probability("mich1.crossover", self.crossover)
         check_probability("mich1.mutation", self.mutation)
+        check_probability("mich1.rate", self.rate)
         if self.parents >= self.rules:
             raise ValueError(f"mich1.parents ({self.parents}) must be fewer than mich1.rules ({self.rules})")
+        if self.credit not in CREDITS:
+            raise ValueError(f"mich1.credit must be one of {', '.join(CREDITS)}, got {self.credit!r}")
+        if isinstance(self.blame_weight, bool) or not (
+            isinstance(self.blame_weight, (int, float)) and self.blame_weight >= 0
+        ):
+            raise ValueError(f"mich1.blame_weight must be a number >= 0 (m), got {self.blame_weight!r}")
+        if isinstance(self.covering, bool) or not isinstance(self.covering, int) or self.covering < 0:
+            raise ValueError(f"mich1.covering must be an integer >= 0, got {self.covering!r}")
 
 
 @jit
@@ -68,10 +87,15 @@ def offspring(parents, fitness, u, crossover):
 
 
 class Mich1(Engine):
-    """The Mich1 engine: seeded, pure, no I/O. ``genes``: the one rule set, (rules, 6)."""
+    """The Mich1 engine: seeded, pure, no I/O. ``genes``: the one rule set, (rules, 6);
+    ``strength``: (rules,) each rule's persistent strength (credits strength and zcs)."""
 
     name = "mich1"
     config_class = Mich1Config
+
+    def __init__(self, config=None, seed: int = 0) -> None:
+        super().__init__(config, seed)
+        self.strength = np.zeros(self.config.rules)
 
     def initial_genes(self) -> np.ndarray:
         c = self.config
@@ -83,19 +107,70 @@ class Mich1(Engine):
 
     @staticmethod
     def rule_fitness(result: TrialResult) -> np.ndarray:
-        """Per-rule fitness (rules,): activity × D."""
+        """The paper's per-rule fitness (rules,): activity × D."""
         return result.activity * result.distance
 
+    def payoff(self, result: TrialResult) -> np.ndarray:
+        """Per rule (rules,): progress − λ·blame, m."""
+        if len(result.progress) != self.config.rules or len(result.blame) != self.config.rules:
+            raise ValueError(
+                f"mich1.credit {self.config.credit!r} needs the trial's per-rule progress and blame, "
+                "which this trial did not report"
+            )
+        return result.progress - self.config.blame_weight * result.blame
+
+    def reinforce(self, result: TrialResult) -> None:
+        """Move the strength of each rule that took part toward its payoff per unit activity, at rate β.
+
+        Rules that did not fire keep their strength: a trial that never met their situation says
+        nothing about them.
+        """
+        fired = result.activity > 0
+        target = self.payoff(result)[fired] / result.activity[fired]
+        self.strength[fired] += self.config.rate * (target - self.strength[fired])
+
+    def cover(self, children: np.ndarray, result: TrialResult) -> None:
+        """Covering: the most-visited situations in which no rule took part become the last children,
+        each with a random output MF id (at most ``covering`` of them)."""
+        c = self.config
+        n = min(c.covering, len(result.uncovered), len(children))
+        if n == 0:
+            return
+        order = np.argsort(-result.uncovered_steps, kind="stable")[:n]
+        children[len(children) - n :, :N_SENSORS] = result.uncovered[order]
+        children[len(children) - n :, N_SENSORS] = self.rng.integers(1, c.n_output_mfs + 1, n)
+
     def tell(self, results: list[TrialResult]) -> None:
-        """Take the rule set's one trial result and breed the next rule set."""
+        """Take the rule set's one trial result, credit its rules and breed the next rule set."""
         c = self.config
         if len(results) != 1:
             raise ValueError(f"mich1 expects 1 result, got {len(results)}")
-        fitness = self.rule_fitness(results[0])
+        result = results[0]
+        if c.credit == "paper":
+            fitness = self.rule_fitness(result)
+        elif c.credit == "progress":
+            fitness = self.payoff(result)
+        else:
+            self.reinforce(result)
+            fitness = self.strength
         order = np.argsort(-fitness, kind="stable")[: c.parents]
         parents, parent_fitness = self.genes[order], fitness[order]
         n_children = c.rules - c.parents
-        children = offspring(parents, parent_fitness, self.rng.random((n_children, 5)), c.crossover)
+        wheel = parent_fitness - min(parent_fitness.min(), 0.0)
+        children = offspring(parents, wheel, self.rng.random((n_children, 5)), c.crossover)
         mutate_rest(children, self.rng, c.mutation, -1, c.n_input_mfs, c.n_output_mfs)
+        if c.credit == "zcs":
+            self.cover(children, result)
+        kept = self.strength[order]
+        self.strength = np.concatenate([kept, np.full(n_children, kept.mean())])
         self.genes = np.concatenate([parents, children])
         self.generation += 1
+
+    def state(self) -> dict:
+        return {**super().state(), "strength": self.strength.tolist()}
+
+    @classmethod
+    def from_state(cls, state: dict):
+        engine = super().from_state(state)
+        engine.strength = np.array(state["strength"], dtype=np.float64)
+        return engine

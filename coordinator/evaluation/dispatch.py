@@ -304,6 +304,7 @@ class ZenohEvaluator:
                 robot=s.robot,
                 fuzzy=s.fuzzy,
                 max_steps=s.max_steps,
+                blame_window=s.blame_window,
                 request_id=str(qid),
             )
         )

@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.sim import Robot, TrialResult, run_trials
@@ -25,13 +26,15 @@ class Interrupted(Exception):
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """The fixed part of every trial of a run: where, from where, with what robot and FLS."""
+    """The fixed part of every trial of a run: where, from where, with what robot and FLS;
+    blame_window: steps before a collision whose taking-part rules are blamed."""
 
     maze: Maze
     start: str | None
     robot: Robot
     fuzzy: FuzzySystem
     max_steps: int
+    blame_window: int = BLAME_WINDOW
 
 
 class Evaluator(Protocol):
@@ -49,8 +52,9 @@ class InProcessEvaluator:
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
         s = self.spec
         return run_trials(
-            rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy, max_steps=s.max_steps
-        )
+            rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy,
+            max_steps=s.max_steps, blame_window=s.blame_window,
+        )  # fmt: skip
 
     def close(self) -> None:
         pass

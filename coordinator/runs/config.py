@@ -4,7 +4,7 @@ Sections (every key optional; SPEC.md's values are the defaults; see docs/config
 ``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness,
 evaluate_on;
 ``[pitt1]`` / ``[mich1]`` the engine parameters; ``[robot]`` the simulated robot;
-``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps.
+``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps, adequate_fraction, blame_window.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from coordinator.engines.mich1 import Mich1, Mich1Config
 from coordinator.engines.operators import check_positive
 from coordinator.engines.pitt1 import Pitt1, Pitt1Config
 from coordinator.evaluation.routing import EVALUATE_ON
+from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.sim import ADEQUATE_FRACTION, MAX_STEPS, Robot
@@ -71,13 +72,21 @@ class RunSettings:
 @dataclass(frozen=True)
 class TrialSettings:
     """[trial]: max_steps per trial (steps of robot.dt s; 2000 = 200 s); adequate_fraction of the
-    maze diagonal that an adequate trial's D must reach."""
+    maze diagonal that an adequate trial's D must reach; blame_window, steps before a collision
+    whose taking-part rules are blamed (Mich1 credit)."""
 
     max_steps: int = MAX_STEPS
     adequate_fraction: float = ADEQUATE_FRACTION
+    blame_window: int = BLAME_WINDOW
 
     def __post_init__(self) -> None:
         check_positive("trial.max_steps", self.max_steps)
+        if (
+            isinstance(self.blame_window, bool)
+            or not isinstance(self.blame_window, int)
+            or self.blame_window < 0
+        ):
+            raise ValueError(f"trial.blame_window must be an integer >= 0 (steps), got {self.blame_window!r}")
         if not 0.0 <= self.adequate_fraction <= 1.0:
             raise ValueError(f"trial.adequate_fraction must lie in [0, 1], got {self.adequate_fraction}")
 
@@ -157,6 +166,13 @@ def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
             f"must match the fuzzy MF counts ({fuzzy.n_input_mfs}/{fuzzy.n_output_mfs})"
         )
     return config
+
+
+def with_credit(config: RunConfig, credit: str) -> RunConfig:
+    """``config`` with Mich1's credit assignment replaced (the ``--credit`` flag)."""
+    if config.run.algorithm != "mich1":
+        raise ValueError(f"--credit applies to mich1 only, not {config.run.algorithm}")
+    return dataclasses.replace(config, engine=dataclasses.replace(config.engine, credit=credit))
 
 
 def load(path: str | Path | None, overrides: dict | None = None) -> RunConfig:

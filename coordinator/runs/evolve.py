@@ -44,7 +44,14 @@ class Outcome:
 
 
 def trial_spec(config: RunConfig) -> TrialSpec:
-    return TrialSpec(config.maze, config.run.start, config.robot, config.fuzzy, config.trial.max_steps)
+    return TrialSpec(
+        config.maze,
+        config.run.start,
+        config.robot,
+        config.fuzzy,
+        config.trial.max_steps,
+        config.trial.blame_window,
+    )
 
 
 def generation_record(

@@ -33,8 +33,8 @@ import numpy as np
 from shared.rules import FIELDS
 from shared.sim import TrialResult
 
-CHECKPOINT_VERSION = 2
-"""2: the engines' mutation draws changed (geometric gaps): a version 1 run cannot resume identically."""
+CHECKPOINT_VERSION = 3
+"""2: the engines' mutation draws changed (geometric gaps); 3: a Mich1 engine keeps per-rule strength."""
 
 
 def atomic_write(path: Path, data: bytes) -> None:

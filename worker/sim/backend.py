@@ -36,6 +36,7 @@ class SimulatedBackend:
                 fuzzy=req.fuzzy,
                 max_steps=req.max_steps,
                 record_trajectory=req.trajectories,
+                blame_window=req.blame_window,
             )
             for i, result in zip(valid, results):
                 outcomes[i] = result
