@@ -16,6 +16,8 @@ from coordinator.engines.mich1 import CREDITS
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
+from coordinator.evaluation.launch import add_pool_arguments
+from coordinator.runs import experiment_cli
 from shared import zenoh_config
 from shared.maze import Maze
 from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES, check_namespace, run_id_for
@@ -389,30 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--until-adequate", action="store_true", help="stop at the first adequate rule set")
     p.add_argument("--target-fitness", type=float, help="stop when a rule set reaches this fitness (m)")
-    p.add_argument("--in-process", action="store_true", help="evaluate inside this process (no zenoh)")
     p.add_argument("--quiet", action="store_true", help="print only the final summary")
     p.add_argument("--json", action="store_true", help="print each generation's record as JSON on stdout")
-    p.add_argument(
-        "--workers", type=int, help="local worker processes when no zenoh network is given (default: cores)"
-    )
-    p.add_argument(
-        "--namespace", default=DEFAULT_NAMESPACE, help="key prefix shared with the workers (default animat)"
-    )
-    p.add_argument(
-        "--wait-workers", type=float, metavar="S", help="fail after S seconds with no worker (default: wait)"
-    )
-    p.add_argument(
-        "--wait-router",
-        type=float,
-        default=30.0,
-        metavar="S",
-        help="retry opening the zenoh session for S seconds (default 30)",
-    )
-    p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
-    p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
-    routing.add_arguments(p)
-    zenoh_config.add_arguments(p)
+    add_pool_arguments(p)
     p.set_defaults(func=cmd_evolve)
+
+    experiment_cli.add_parser(sub)
 
     p = sub.add_parser("worker", help="serve trial evaluations over zenoh")
     p.add_argument("--id", help="worker id, unique in the namespace (default HOST-PID)")

@@ -25,7 +25,7 @@ from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import TrialSpec
 from shared import zenoh_config
-from shared.protocol import WorkerInfo, alive_pattern, info_key
+from shared.protocol import DEFAULT_NAMESPACE, WorkerInfo, alive_pattern, info_key
 
 
 def free_loopback_port() -> int:
@@ -75,6 +75,90 @@ def stop_processes(processes: list[subprocess.Popen], grace: float = 10.0) -> No
             p.wait()
 
 
+def add_pool_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags that choose where trials run: in-process, local workers, or a zenoh network."""
+    p.add_argument("--in-process", action="store_true", help="evaluate inside this process (no zenoh)")
+    p.add_argument(
+        "--workers", type=int, help="local worker processes when no zenoh network is given (default: cores)"
+    )
+    p.add_argument(
+        "--namespace", default=DEFAULT_NAMESPACE, help="key prefix shared with the workers (default animat)"
+    )
+    p.add_argument(
+        "--wait-workers", type=float, metavar="S", help="fail after S seconds with no worker (default: wait)"
+    )
+    p.add_argument(
+        "--wait-router",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="retry opening the zenoh session for S seconds (default 30)",
+    )
+    p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
+    p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
+    routing.add_arguments(p)
+    zenoh_config.add_arguments(p)
+
+
+class WorkerPool:
+    """A zenoh session and, without zenoh flags, its embedded local workers; evaluators share it.
+
+    Several runs in flight at once (``animat experiment``) each take an evaluator
+    of their own on the one session: every evaluator sees every worker.
+    """
+
+    def __init__(self, args: argparse.Namespace, stop, say) -> None:
+        self.args = args
+        self.stop = stop
+        self.say = say
+        self.processes: list[subprocess.Popen] = []
+        self.waiting = None
+        if zenoh_config.uses_network(args):
+            config = zenoh_config.config_from_args(args)
+        else:
+            endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+            config = zenoh_config.build_config("peer", listen=[endpoint])
+        self.session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator", stop=stop)
+        if not zenoh_config.uses_network(args):
+            n = args.workers or os.cpu_count() or 1
+            self.processes = start_local_workers(n, endpoint, args.namespace)
+            say(f"started {n} local worker processes on {endpoint}")
+            self.waiting = (
+                "waiting for the local workers to start (a machine's first run compiles the simulator)"
+            )
+
+    def stopped(self) -> bool:
+        if self.stop():
+            return True
+        if self.processes and all(p.poll() is not None for p in self.processes):
+            codes = ", ".join(str(p.returncode) for p in self.processes)
+            raise EvaluationError(f"every local worker process exited (exit codes {codes})")
+        return False
+
+    def evaluator(self, spec: TrialSpec, evaluate_on: str = "sim", on_close=lambda: None) -> ZenohEvaluator:
+        """An evaluator of ``spec``'s trials on this pool's workers of kind ``evaluate_on`` (sim, robot,
+        or any); closing it leaves the pool open."""
+        args = self.args
+        return ZenohEvaluator(
+            self.session,
+            spec,
+            args.namespace,
+            batch_size=args.batch_size,
+            timeout=args.timeout,
+            wait_workers=args.wait_workers,
+            stop=self.stopped,
+            say=self.say,
+            on_close=on_close,
+            waiting=self.waiting,
+            kinds=routing.kinds_for(evaluate_on),
+            timeouts=routing.timeouts_from(args),
+        )
+
+    def close(self) -> None:
+        stop_processes(self.processes)
+        self.session.close()
+
+
 def start_zenoh_evaluator(
     args: argparse.Namespace, spec: TrialSpec, stop, say, evaluate_on: str = "sim"
 ) -> ZenohEvaluator:
@@ -82,46 +166,8 @@ def start_zenoh_evaluator(
 
     It sends work only to workers of the kind ``evaluate_on`` (sim, robot, or any).
     """
-    processes: list[subprocess.Popen] = []
-    waiting = None
-    if zenoh_config.uses_network(args):
-        config = zenoh_config.config_from_args(args)
-    else:
-        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-        config = zenoh_config.build_config("peer", listen=[endpoint])
-    session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator", stop=stop)
-    if not zenoh_config.uses_network(args):
-        n = args.workers or os.cpu_count() or 1
-        processes = start_local_workers(n, endpoint, args.namespace)
-        say(f"started {n} local worker processes on {endpoint}")
-        waiting = "waiting for the local workers to start (a machine's first run compiles the simulator)"
-
-    def close() -> None:
-        stop_processes(processes)
-        session.close()
-
-    def stopped() -> bool:
-        if stop():
-            return True
-        if processes and all(p.poll() is not None for p in processes):
-            codes = ", ".join(str(p.returncode) for p in processes)
-            raise EvaluationError(f"every local worker process exited (exit codes {codes})")
-        return False
-
-    return ZenohEvaluator(
-        session,
-        spec,
-        args.namespace,
-        batch_size=args.batch_size,
-        timeout=args.timeout,
-        wait_workers=args.wait_workers,
-        stop=stopped,
-        say=say,
-        on_close=close,
-        waiting=waiting,
-        kinds=routing.kinds_for(evaluate_on),
-        timeouts=routing.timeouts_from(args),
-    )
+    pool = WorkerPool(args, stop, say)
+    return pool.evaluator(spec, evaluate_on, on_close=pool.close)
 
 
 def list_workers(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> list[dict]:

@@ -1,0 +1,94 @@
+"""An experiment's figures: median best D with its IQR band per arm, and the ECDF of trials to adequate.
+
+Arms on the same maze and start share a row of panels. A run that stopped early
+(until_adequate, target_fitness) keeps its last best D for the generations it
+did not run. The ECDF is the run-length distribution of evolutionary-computation
+benchmarking (COCO, IOHprofiler): the fraction of an arm's runs that had found an
+adequate rule set within x trials; runs that never did keep it below 1.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from coordinator.results.figures import _pyplot
+
+BEST_DISTANCE = "best_distance.png"
+TRIALS_TO_ADEQUATE = "trials_to_adequate.png"
+
+
+def _groups(arms: dict) -> dict[str, list]:
+    groups: dict[str, list] = {}
+    for arm in arms.values():
+        if arm.runs:
+            c = arm.config
+            groups.setdefault(f"{c.maze.name}/{c.run.start or c.maze.default_start}", []).append(arm)
+    return groups
+
+
+def best_distance_curves(arm) -> tuple[np.ndarray, np.ndarray]:
+    """(runs, generation limit) best D per generation, forward-filled; and the trials at each generation."""
+    limit = max(arm.config.run.generations, max(len(r.records) for r in arm.runs))
+    d = np.empty((len(arm.runs), limit))
+    for i, run in enumerate(arm.runs):
+        values = [rec["best_distance"] for rec in run.records]
+        d[i, : len(values)] = values
+        d[i, len(values) :] = values[-1]
+    per_generation = getattr(arm.config.engine, "population", 1)
+    return d, per_generation * np.arange(1, limit + 1)
+
+
+def save_figures(path: Path, arms: dict) -> list[str]:
+    """Draw both figures into experiment directory ``path``; returns their file names."""
+    groups = _groups(arms)
+    if not groups:
+        return []
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(groups), 2, figsize=(11, 3.6 * len(groups)), squeeze=False, dpi=100)
+    for (title, group), (ax_g, ax_t) in zip(groups.items(), axes):
+        for arm in group:
+            d, trials = best_distance_curves(arm)
+            q1, med, q3 = np.percentile(d, [25, 50, 75], axis=0)
+            gens = np.arange(1, d.shape[1] + 1)
+            for ax, x in ((ax_g, gens), (ax_t, trials)):
+                (line,) = ax.plot(x, med, label=f"{arm.name} ({len(arm.runs)} runs)")
+                ax.fill_between(x, q1, q3, color=line.get_color(), alpha=0.2, lw=0)
+        ax_g.set_xlabel("generations")
+        ax_t.set_xlabel("trials (log)")
+        ax_t.set_xscale("log")
+        for ax in (ax_g, ax_t):
+            ax.set_ylabel("best D (m), median and IQR")
+            ax.set_title(title)
+            ax.grid(alpha=0.3)
+        ax_g.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path / BEST_DISTANCE)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False, dpi=100)
+    for (title, group), ax in zip(groups.items(), axes[0]):
+        top = 1
+        for arm in group:
+            reached = np.sort([r.trials_to_adequate for r in arm.runs if math.isfinite(r.trials_to_adequate)])
+            _, budget = best_distance_curves(arm)
+            top = max(top, budget[-1])
+            x = np.concatenate([reached, [budget[-1]]]) if len(reached) else np.array([1, budget[-1]])
+            y = np.concatenate([np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
+            if not len(reached):
+                y = np.zeros(2)
+            ax.step(x, y, where="post", label=f"{arm.name} ({len(reached)}/{len(arm.runs)})")
+        ax.set_xscale("log")
+        ax.set_xlim(1, top)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("trials (log)")
+        ax.set_ylabel("fraction of runs adequate")
+        ax.set_title(f"{title}: trials to first adequate (ECDF)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path / TRIALS_TO_ADEQUATE)
+    plt.close(fig)
+    return [BEST_DISTANCE, TRIALS_TO_ADEQUATE]

@@ -1,0 +1,160 @@
+"""``animat experiment`` and ``animat report``: their flags and handlers."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+from coordinator.evaluation import routing
+from coordinator.evaluation.launch import add_pool_arguments
+from shared import zenoh_config
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "experiment",
+        help="run every arm of an experiment spec on every seed, many runs at once, and report",
+        description="Run an experiment spec (docs/experiments.md): each arm on each seed is a run "
+        "directory DIR/runs/ARM-seedS; DIR/report.md, report.json and figures summarize them.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "spec", nargs="?", metavar="SPEC", help="spec TOML file, or a built-in spec: paper, paper-params"
+    )
+    p.add_argument("--out", metavar="DIR", help="experiment directory (default: experiments/NAME-TIME)")
+    p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR (keeps finished runs)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        metavar="K",
+        help="runs in flight at once (default: 1 in-process, else 4 per worker)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines; only the summary")
+    add_pool_arguments(p)
+    p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser(
+        "report",
+        help="rebuild an experiment's report.md, report.json and figures from its run directories",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("dir", metavar="DIR", help="experiment directory")
+    p.set_defaults(func=cmd_report)
+
+
+def _default_jobs(args: argparse.Namespace, pool) -> int:
+    """--jobs, else 1 in-process, else 4 runs per worker (local, or alive on the network now)."""
+    from shared.protocol import alive_pattern
+
+    if args.jobs:
+        return args.jobs
+    if pool is None:
+        return 1
+    if pool.processes:
+        return 4 * len(pool.processes)
+    replies = pool.session.liveliness().get(alive_pattern(args.namespace), timeout=2)
+    return 4 * max(1, sum(r.ok is not None for r in replies))
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from coordinator.cli import _check_flags
+    from coordinator.evaluation.evaluate import InProcessEvaluator
+    from coordinator.results.report import write_report
+    from coordinator.runs import experiment_spec
+    from coordinator.runs.evolve import StopFlag, trial_spec
+    from coordinator.runs.experiment import Experiment, budget, run_all
+    from coordinator.runs.experiment_progress import ExperimentProgress
+
+    _check_flags(
+        args,
+        positive=("workers", "batch_size", "timeout", "jobs"),
+        non_negative=("wait_workers", "wait_router"),
+    )
+    if args.resume:
+        if args.spec:
+            raise ValueError("give a SPEC or --resume DIR, not both (a resumed experiment keeps its spec)")
+        exp = Experiment.open(args.resume)
+    else:
+        if not args.spec:
+            raise ValueError("give a SPEC (a TOML file, or paper / paper-params), or --resume DIR")
+        spec = experiment_spec.load(args.spec, {"evaluate_on": args.evaluate_on})
+        out = args.out or f"experiments/{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        exp = Experiment.create(out, spec)
+    network = zenoh_config.uses_network(args)
+    for arm in exp.arms.values():
+        routing.check_reachable(arm.config(0).run.evaluate_on, args.in_process, network)
+    stop = StopFlag()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop.signal = signum
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    arms = {name: len(exp.seeds) for name in exp.arms}
+    budgets = {name: budget(arm) for name, arm in exp.arms.items()}
+    done = {name: len(exp.finished(name)) for name in exp.arms}
+    pool = None
+    started = time.monotonic()
+    try:
+        with ExperimentProgress(arms, budgets, done, quiet=args.quiet) as progress:
+            n_runs = len(exp.seeds) * len(exp.arms)
+            progress.say(
+                f"experiment {exp.name}: {len(exp.arms)} arms x {len(exp.seeds)} seeds = {n_runs} runs, "
+                f"{sum(done.values())} already finished; directory {exp.path}"
+            )
+            if args.in_process:
+
+                def make_evaluator(config):
+                    return InProcessEvaluator(trial_spec(config))
+            else:
+                from coordinator.evaluation.launch import WorkerPool
+
+                pool = WorkerPool(args, lambda: stop.requested, progress.say)
+
+                def make_evaluator(config):
+                    return pool.evaluator(trial_spec(config), config.run.evaluate_on)
+            jobs = _default_jobs(args, pool)
+            progress.say(f"{jobs} runs in flight at once")
+            ends = run_all(
+                exp,
+                make_evaluator,
+                jobs,
+                stop,
+                on_start=progress.start,
+                on_generation=progress.generation,
+                on_end=progress.end,
+            )
+    finally:
+        if pool is not None:
+            pool.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    wall = time.monotonic() - started
+    if stop.requested:
+        finished = sum(len(exp.finished(name)) for name in exp.arms)
+        print(
+            f"animat: stopped with {finished} of {len(exp.runs())} runs finished; "
+            f"resume with: animat experiment --resume {exp.path}",
+            file=sys.stderr,
+        )
+        return 128 + (stop.signal or signal.SIGINT)
+    written = write_report(exp.path)
+    errors = {e.arm: e.detail for e in ends if e.state == "failed"}
+    ran = sum(e.state == "finished" for e in ends)
+    trials = progress.trials_now
+    print(
+        f"experiment {exp.name}: {ran} runs in {wall:.1f} s ({trials} trials, "
+        f"{trials / max(wall, 1e-9):,.0f} trials/s); report {written[1]}"
+    )
+    for arm, error in errors.items():
+        print(f"animat: arm {arm} failed: {error}", file=sys.stderr)
+    return 1 if errors else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from coordinator.results.report import write_report
+
+    for path in write_report(args.dir):
+        print(f"wrote {path}")
+    return 0
