@@ -66,7 +66,9 @@ class RunSettings:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"run.seed must be a non-negative integer, got {self.seed!r}")
         if self.evaluate_on not in EVALUATE_ON:
-            raise ValueError(f"run.evaluate_on must be one of {', '.join(EVALUATE_ON)}, got {self.evaluate_on!r}")
+            raise ValueError(
+                f"run.evaluate_on must be one of {', '.join(EVALUATE_ON)}, got {self.evaluate_on!r}"
+            )
 
 
 @dataclass(frozen=True)

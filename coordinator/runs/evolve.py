@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coordinator.engines.operators import trial_seeds
+from coordinator.evaluation.evaluate import Evaluator, TrialSpec
 from coordinator.runs import config as run_config
 from coordinator.runs.config import ENGINES, RunConfig
-from coordinator.evaluation.evaluate import Evaluator, TrialSpec
-from coordinator.engines.operators import trial_seeds
 from coordinator.runs.rundir import RunDirectory
 from shared.sim import TrialResult, is_adequate
 
