@@ -1,0 +1,1 @@
+"""Runs: their configuration, the generation loop, run directories and progress display."""
