@@ -23,6 +23,7 @@ from shared.maze import Maze
 from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES, check_namespace, run_id_for
 from shared.rules import random_rule_set
 from shared.sim import run_trial
+from worker.robot.cli import add_parsers as add_robot_parsers
 
 
 def _version() -> str:
@@ -476,6 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("maze", help="built-in maze name or maze JSON file")
     p.add_argument("-o", "--output", default="maze.png", help="image file (default maze.png)")
     p.set_defaults(func=cmd_maze_show)
+
+    add_robot_parsers(sub)
     return parser
 
 

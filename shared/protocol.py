@@ -247,22 +247,23 @@ def encode_reply(request_id: str, worker_id: str, outcomes: list[TrialResult | s
         if isinstance(out, str):
             results.append({"ok": False, "error": out})
         else:
-            results.append(
-                {
-                    "ok": True,
-                    "distance": out.distance,
-                    "fitness": out.fitness,
-                    "collided": out.collided,
-                    "steps": out.steps,
-                    "seed": out.seed,
-                    "activity": out.activity.astype("<f8").tobytes(),
-                    "trajectory": out.trajectory.astype("<f4").tobytes(),
-                    "progress": out.progress.astype("<f8").tobytes(),
-                    "blame": out.blame.astype("<f8").tobytes(),
-                    "uncovered": out.uncovered.astype("<i4").tobytes(),
-                    "uncovered_steps": out.uncovered_steps.astype("<i4").tobytes(),
-                }
-            )
+            result = {
+                "ok": True,
+                "distance": out.distance,
+                "fitness": out.fitness,
+                "collided": out.collided,
+                "steps": out.steps,
+                "seed": out.seed,
+                "activity": out.activity.astype("<f8").tobytes(),
+                "trajectory": out.trajectory.astype("<f4").tobytes(),
+                "progress": out.progress.astype("<f8").tobytes(),
+                "blame": out.blame.astype("<f8").tobytes(),
+                "uncovered": out.uncovered.astype("<i4").tobytes(),
+                "uncovered_steps": out.uncovered_steps.astype("<i4").tobytes(),
+            }
+            if out.wall_time is not None:
+                result["wall_time"] = float(out.wall_time)
+            results.append(result)
     doc = {
         "protocol": PROTOCOL_VERSION,
         "request_id": request_id,
@@ -304,6 +305,7 @@ def decode_reply(payload: bytes, n_candidates: int, max_bytes: int = 1 << 30) ->
                     .reshape(-1, N_SENSORS)
                     .astype(np.int64),
                     uncovered_steps=np.frombuffer(r["uncovered_steps"], dtype="<i4").astype(np.int64),
+                    wall_time=float(r["wall_time"]) if "wall_time" in r else None,
                 )
             )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -12,6 +12,7 @@ result is bit-identical to running that rule set alone.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +68,7 @@ class TrialResult:
     seed: the seed of the trial's sensor noise.
     progress, blame, uncovered, uncovered_steps: the per-rule credit of the trial, as
         ``shared.credit.Credit`` describes (empty when a trial did not report them).
+    wall_time: s of wall-clock time the trial took on a real (or stand-in) robot; None in the simulator.
     """
 
     distance: float
@@ -80,6 +82,7 @@ class TrialResult:
     blame: np.ndarray = field(default_factory=lambda: np.zeros(0))
     uncovered: np.ndarray = field(default_factory=lambda: np.zeros((0, N_SENSORS), np.int64))
     uncovered_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    wall_time: float | None = None
 
     def summary(self, robot: Robot | None = None) -> str:
         """One line: D, fitness, survival, steps and active rules."""
@@ -209,3 +212,12 @@ def run_trials(
             situations[b, : steps[b]], fuzzy.n_input_mfs
         )
     return results
+
+
+def drive(
+    x: float, y: float, heading: float, v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """One exact arc step of a base told forward speed ``v`` m/s and turn rate ``omega`` rad/s
+    (counter-clockwise +, as ROS's angular.z) for ``dt`` s: the kernel's step with θ = ω and ω_max = −π,
+    so the heading changes by ω·dt, wrapped to [−π, π)."""
+    return kernel.move(float(x), float(y), float(heading), float(omega), float(v), float(dt), -math.pi)

@@ -36,12 +36,21 @@ from shared.protocol import (
 from shared.sim import TrialResult
 
 
+class Retryable(Exception):
+    """Raised by a backend that cannot take this request now (it is stopping): the reply is a
+    retryable error and the coordinator sends the request elsewhere."""
+
+
 class Backend(Protocol):
     kind: str
 
     def warm_up(self) -> None: ...
 
     def evaluate(self, req: Request) -> list[TrialResult | str]: ...
+
+    def status(self) -> dict:
+        """Backend fields for the info reply (docs/protocol.md §6)."""
+        ...
 
 
 class Worker:
@@ -66,6 +75,7 @@ class Worker:
     def _reply_info(self, query: zenoh.Query) -> None:
         with query:
             doc = {**self.info.__dict__, **self.stats, "queued": self._queries.qsize()}
+            doc.update(self.backend.status())
             query.reply(query.key_expr, msgpack.packb(doc))
 
     def _arrive(self, query: zenoh.Query) -> None:
@@ -91,6 +101,9 @@ class Worker:
                     )
                 self.stats["busy"] = True
                 outcomes = self.backend.evaluate(req)
+            except Retryable as exc:
+                query.reply_err(encode_error(str(exc), retry=True))
+                return
             except ValueError as exc:
                 self.stats["errors"] += 1
                 query.reply_err(encode_error(str(exc)))

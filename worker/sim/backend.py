@@ -20,6 +20,10 @@ class SimulatedBackend:
             np.ones((1, 6), dtype=np.int64), Maze(size=(1, 1), starts={"c": (0.5, 0.5, 0.0)}), max_steps=2
         )
 
+    def status(self) -> dict:
+        """No fields beyond the serving loop's own."""
+        return {}
+
     def evaluate(self, req: Request) -> list[TrialResult | str]:
         """Per candidate a TrialResult, or the error string of an invalid rule set."""
         outcomes: list[TrialResult | str | None] = [

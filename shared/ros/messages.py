@@ -1,0 +1,236 @@
+"""The ROS 2 messages a robot worker speaks, as CDR bytes, through rosbags' Jazzy typestore.
+
+rosbags carries the real message definitions and their RIHS01 type hashes, so
+nothing here packs bytes by hand. The Jazzy store holds messages, not
+services: std_srvs/srv/Empty (the reset service: Stage's ``reset_positions``,
+Gazebo's ``reset_world``) is registered here as its request, response and
+event messages plus the service description rosidl hashes (fields
+``request_message``, ``response_message``, ``event_message``). An empty
+struct travels as one uint8.
+
+Units follow REP-103: metres, radians, x forward, angles counter-clockwise.
+Stamps are (sec, nanosec) pairs; :func:`stamp_seconds` turns them into s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from rosbags.interfaces import Nodetype
+from rosbags.typesys import Stores, get_typestore
+
+TWIST = "geometry_msgs/msg/Twist"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+RANGE = "sensor_msgs/msg/Range"
+ODOMETRY = "nav_msgs/msg/Odometry"
+BOOL = "std_msgs/msg/Bool"
+CLOCK = "rosgraph_msgs/msg/Clock"
+EMPTY_SERVICE = "std_srvs/srv/Empty"
+EMPTY_REQUEST = "std_srvs/srv/Empty_Request"
+EMPTY_RESPONSE = "std_srvs/srv/Empty_Response"
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+_NAME, _SEQUENCE = Nodetype.NAME, Nodetype.SEQUENCE
+STORE.register(
+    {
+        EMPTY_REQUEST: ([], []),
+        EMPTY_RESPONSE: ([], []),
+        "std_srvs/srv/Empty_Event": (
+            [],
+            [
+                ("info", (_NAME, "service_msgs/msg/ServiceEventInfo")),
+                ("request", (_SEQUENCE, ((_NAME, EMPTY_REQUEST), 1))),
+                ("response", (_SEQUENCE, ((_NAME, EMPTY_RESPONSE), 1))),
+            ],
+        ),
+        EMPTY_SERVICE: (
+            [],
+            [
+                ("request_message", (_NAME, EMPTY_REQUEST)),
+                ("response_message", (_NAME, EMPTY_RESPONSE)),
+                ("event_message", (_NAME, "std_srvs/srv/Empty_Event")),
+            ],
+        ),
+    }
+)
+_T = STORE.types
+
+
+class MessageError(ValueError):
+    """Bytes that are not the CDR of the expected message; the text names the topic."""
+
+
+def type_hash(msgtype: str) -> str:
+    """The RIHS01 type hash rmw_zenoh puts in its key expressions, e.g. ``RIHS01_9c45…``."""
+    return STORE.hash_rihs01(msgtype)
+
+
+def encode(msg: object, msgtype: str) -> bytes:
+    """CDR (little-endian, with its 4-byte encapsulation header) of a typestore message."""
+    return bytes(STORE.serialize_cdr(msg, msgtype))
+
+
+def decode(data: bytes, msgtype: str, topic: str) -> object:
+    """The message in ``data``; :class:`MessageError` names ``topic`` if the bytes are not one."""
+    try:
+        return STORE.deserialize_cdr(data, msgtype)
+    except Exception as exc:  # rosbags raises struct.error, IndexError, ... on garbage
+        raise MessageError(
+            f"topic {topic}: {len(data)} bytes are not a {msgtype} in CDR ({type(exc).__name__})"
+        ) from None
+
+
+# -- stamps and angles ------------------------------------------------------------------------
+
+
+def stamp(seconds: float) -> object:
+    """builtin_interfaces/msg/Time of ``seconds`` >= 0, rounded to the nanosecond."""
+    ns = round(seconds * 1e9)
+    return _T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def stamp_seconds(t: object) -> float:
+    """A builtin_interfaces/msg/Time in s."""
+    return t.sec + t.nanosec * 1e-9
+
+
+def yaw_of(q: object) -> float:
+    """Heading (rad, counter-clockwise about z) of a geometry_msgs/msg/Quaternion."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _header(seconds: float, frame_id: str) -> object:
+    return _T["std_msgs/msg/Header"](stamp=stamp(seconds), frame_id=frame_id)
+
+
+# -- messages ---------------------------------------------------------------------------------
+
+
+def twist(linear_x: float, angular_z: float) -> object:
+    """geometry_msgs/msg/Twist: forward speed m/s, turn rate rad/s (counter-clockwise +)."""
+    v3 = _T["geometry_msgs/msg/Vector3"]
+    return _T[TWIST](linear=v3(x=float(linear_x), y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=float(angular_z)))
+
+
+def laser_scan(
+    seconds: float, ranges: np.ndarray, range_min: float, range_max: float, frame_id: str = "base_scan"
+) -> object:
+    """sensor_msgs/msg/LaserScan of N beams evenly over 360°, beam 0 straight ahead (angle_min 0)."""
+    ranges = np.asarray(ranges, dtype=np.float32)
+    return _T[LASER_SCAN](
+        header=_header(seconds, frame_id),
+        angle_min=0.0,
+        angle_max=float(2 * math.pi * (len(ranges) - 1) / len(ranges)),
+        angle_increment=float(2 * math.pi / len(ranges)),
+        time_increment=0.0,
+        scan_time=0.0,
+        range_min=float(range_min),
+        range_max=float(range_max),
+        ranges=ranges,
+        intensities=np.zeros(0, dtype=np.float32),
+    )
+
+
+def range_reading(
+    seconds: float, distance: float, range_min: float, range_max: float, frame_id: str
+) -> object:
+    """sensor_msgs/msg/Range of one ultrasound-style sensor."""
+    return _T[RANGE](
+        header=_header(seconds, frame_id),
+        radiation_type=0,
+        field_of_view=0.1,
+        min_range=float(range_min),
+        max_range=float(range_max),
+        range=float(distance),
+        variance=0.0,
+    )
+
+
+def odometry(seconds: float, x: float, y: float, yaw: float, v: float = 0.0, omega: float = 0.0) -> object:
+    """nav_msgs/msg/Odometry: pose (m, rad) in frame ``odom``, twist (m/s, rad/s) of ``base_footprint``."""
+    g = "geometry_msgs/msg/"
+    half = 0.5 * yaw
+    pose = _T[g + "Pose"](
+        position=_T[g + "Point"](x=float(x), y=float(y), z=0.0),
+        orientation=_T[g + "Quaternion"](x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+    )
+    return _T[ODOMETRY](
+        header=_header(seconds, "odom"),
+        child_frame_id="base_footprint",
+        pose=_T[g + "PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+        twist=_T[g + "TwistWithCovariance"](twist=twist(v, omega), covariance=np.zeros(36)),
+    )
+
+
+def boolean(value: bool) -> object:
+    """std_msgs/msg/Bool (a bumper)."""
+    return _T[BOOL](data=bool(value))
+
+
+def clock(seconds: float) -> object:
+    """rosgraph_msgs/msg/Clock: the simulator's time."""
+    return _T[CLOCK](clock=stamp(seconds))
+
+
+def empty_request() -> object:
+    return _T[EMPTY_REQUEST]()
+
+
+def empty_response() -> object:
+    return _T[EMPTY_RESPONSE]()
+
+
+# -- what the worker reads ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A planar pose from Odometry: x, y in m, yaw in rad, at robot time ``t`` s."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+
+
+def pose_of(odom: object) -> Pose:
+    """The planar pose of a nav_msgs/msg/Odometry."""
+    p = odom.pose.pose
+    return Pose(stamp_seconds(odom.header.stamp), p.position.x, p.position.y, yaw_of(p.orientation))
+
+
+def beams(scan: object, angles: tuple[float, ...], max_range: float) -> np.ndarray:
+    """The ranges (m) of the beams nearest ``angles`` (rad, REP-103) in a LaserScan.
+
+    NaN, inf or a reading over range_max reads as ``max_range`` (the robot
+    sensor's); one under range_min as range_min. Angles wrap around the scan
+    when it covers the full circle.
+    """
+    ranges = np.asarray(scan.ranges, dtype=np.float64)
+    n = len(ranges)
+    if n == 0 or not scan.angle_increment > 0:
+        raise MessageError(f"LaserScan with {n} beams and angle_increment {scan.angle_increment}")
+    full = n * scan.angle_increment >= 2 * math.pi - 1e-6
+    out = np.empty(len(angles))
+    for i, a in enumerate(angles):
+        k = (a - scan.angle_min) / scan.angle_increment
+        k = round(k) % n if full else min(max(round(k), 0), n - 1)
+        out[i] = ranges[k]
+    return clamp_ranges(out, scan.range_min, scan.range_max, max_range)
+
+
+def nearest(scan: object, max_range: float) -> float:
+    """The smallest range (m) of a LaserScan, read as :func:`beams` reads each beam."""
+    return float(clamp_ranges(scan.ranges, scan.range_min, scan.range_max, max_range).min())
+
+
+def clamp_ranges(ranges: np.ndarray, range_min: float, range_max: float, max_range: float) -> np.ndarray:
+    """Readings to distances (m): NaN, +inf, > range_max -> max_range; -inf (REP-117: too close),
+    < range_min -> range_min; never beyond max_range."""
+    r = np.asarray(ranges, dtype=np.float64).copy()
+    near = r < range_min
+    r[np.isnan(r) | (r > range_max)] = max_range
+    r[near] = range_min
+    return np.minimum(r, max_range)

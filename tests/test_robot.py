@@ -1,0 +1,153 @@
+"""The robot worker's pure parts: ROS 2 messages, rmw_zenoh names, beam picking, the control loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xxhash
+
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.ros import messages, names
+from shared.rules import random_rule_set
+from shared.sim import Robot, drive, run_trial
+from tests import ros_cdr
+from worker.robot.standin import relative
+from worker.robot.trial import Limits, RobotTrial, command
+
+
+def test_a_clockwise_theta_is_a_negative_angular_z_read_by_a_second_cdr_library():
+    v, w = command(math.pi / 2, Robot(), Limits())
+    twist = ros_cdr.Twist.deserialize(messages.encode(messages.twist(v, w), messages.TWIST))
+    assert twist.linear.x == pytest.approx(0.1)
+    assert twist.angular.z == pytest.approx(-0.25)  # −ω_max θ/π: clockwise is negative in ROS
+    assert (twist.linear.y, twist.linear.z, twist.angular.x, twist.angular.y) == (0, 0, 0, 0)
+    assert command(-math.pi, Robot(), Limits())[1] == pytest.approx(0.5)
+
+
+def test_commands_are_clamped():
+    assert command(math.pi, Robot(speed=0.5), Limits(max_speed=0.2, max_turn_rate=0.1)) == (0.2, -0.1)
+    assert command(-math.pi, Robot(), Limits(max_turn_rate=0.1)) == (0.1, 0.1)
+
+
+def test_scan_and_odometry_read_by_a_second_cdr_library():
+    scan = ros_cdr.LaserScan.deserialize(
+        messages.encode(messages.laser_scan(12.5, [1.0, np.inf, 2.0, 3.0], 0.05, 5.0), messages.LASER_SCAN)
+    )
+    assert (scan.header.stamp.sec, scan.header.stamp.nanosec) == (12, 500_000_000)
+    assert scan.angle_min == 0 and scan.angle_increment == pytest.approx(math.pi / 2)
+    assert list(scan.ranges) == [1.0, math.inf, 2.0, 3.0]
+    assert (scan.range_min, scan.range_max) == (pytest.approx(0.05), 5.0)
+    odom = ros_cdr.Odometry.deserialize(
+        messages.encode(messages.odometry(3.0, 1.0, -2.0, math.pi / 2, 0.1, -0.25), messages.ODOMETRY)
+    )
+    assert odom.header.frame_id == "odom" and odom.child_frame_id == "base_footprint"
+    q = odom.pose.pose.orientation
+    assert (odom.pose.pose.position.x, odom.pose.pose.position.y) == (1.0, -2.0)
+    assert 2 * math.atan2(q.z, q.w) == pytest.approx(math.pi / 2)  # counter-clockwise yaw
+    assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (0.1, -0.25)
+
+
+def test_beams_nearest_the_sensor_angles_with_out_of_range_readings():
+    # 8 beams from -π: beam k at -π + kπ/4; front is beam 4, left45 5, left90 6, right45 3, right90 2
+    ranges = [9.0, 9.0, float("nan"), -np.inf, 1.0, np.inf, 0.01, 7.0]
+    scan = messages.STORE.types[messages.LASER_SCAN](
+        header=messages.STORE.types["std_msgs/msg/Header"](stamp=messages.stamp(0), frame_id="s"),
+        angle_min=-math.pi,
+        angle_max=math.pi * 3 / 4,
+        angle_increment=math.pi / 4,
+        time_increment=0.0,
+        scan_time=0.0,
+        range_min=0.05,
+        range_max=6.0,
+        ranges=np.array(ranges, dtype=np.float32),
+        intensities=np.zeros(0, dtype=np.float32),
+    )
+    d = messages.beams(scan, Robot().sensor_angles, 5.0)
+    assert d.tolist() == [1.0, 5.0, 0.05, 0.05, 5.0]  # inf, NaN -> max; -inf, < range_min -> range_min
+    assert messages.nearest(scan, 5.0) == 0.05
+
+
+def test_malformed_cdr_is_a_one_line_error_naming_the_topic():
+    with pytest.raises(messages.MessageError, match=r"^topic /r1/scan: 7 bytes are not a sensor_msgs"):
+        messages.decode(b"\x00\x01\x00\x00abc", messages.LASER_SCAN, "/r1/scan")
+
+
+def test_the_empty_service_is_one_byte_and_hashes_like_a_service():
+    data = messages.encode(messages.empty_request(), messages.EMPTY_REQUEST)
+    assert data == b"\x00\x01\x00\x00\x00"
+    assert messages.type_hash(messages.EMPTY_SERVICE).startswith("RIHS01_")
+
+
+def test_rmw_zenoh_keys_tokens_and_attachment():
+    assert names.data_key("bridge", "/r1/cmd_vel", messages.TWIST) == "r1/cmd_vel"
+    assert names.data_key("rmw", "/r1/cmd_vel", messages.TWIST, domain=3) == (
+        "3/r1/cmd_vel/geometry_msgs::msg::dds_::Twist_/"
+        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
+    )
+    token = names.entity_token("MP", 0, "a1b2", 0, 4, "r1", "node", "/r1/cmd_vel", messages.TWIST)
+    chunks = token.split("/")
+    assert chunks[:9] == ["@ros2_lv", "0", "a1b2", "0", "4", "MP", "%", "%r1", "node"]
+    assert chunks[9:12] == [
+        "%r1%cmd_vel",
+        "geometry_msgs::msg::dds_::Twist_",
+        messages.type_hash(messages.TWIST),
+    ]
+    assert chunks[12] == "::,:,:,:,,"
+    assert names.node_token(0, "a1b2", 0, "r1", "node") == "@ros2_lv/0/a1b2/0/0/NN/%/%r1/node"
+    gid = names.gid(token)
+    h = xxhash.xxh3_128(token.encode()).intdigest()
+    assert gid == (h & (2**64 - 1)).to_bytes(8, "little") + (h >> 64).to_bytes(8, "little")
+    att = names.attachment(7, gid, 1_700_000_000_123_456_789)
+    assert len(att) == 33
+    assert att[:8] == (7).to_bytes(8, "little") and att[8:16] == (1_700_000_000_123_456_789).to_bytes(
+        8, "little"
+    )
+    assert att[16] == 16 and att[17:] == gid  # the GID as a sequence: its length, then its bytes
+    assert names.read_attachment(att) == (7, 1_700_000_000_123_456_789, gid)
+
+
+def _chain(rules, maze, start, max_steps, rays=360):
+    """The robot-sim / robot-worker loop without zenoh: scans and odometry as CDR bytes."""
+    robot, origin = Robot(), maze.start_pose(start)
+    trial = RobotTrial(rules, origin, robot, FuzzySystem(), max_steps)
+    pose, t = origin, 0.0
+    angles = 2 * math.pi * np.arange(rays) / rays
+    while True:
+        x, y, h = (np.full(rays, v) for v in pose)
+        d = maze.sense(x, y, h + angles, (0.0,), robot.max_range)[:, 0]
+        scan = messages.decode(
+            messages.encode(messages.laser_scan(t, d, 0.0, 5.0), messages.LASER_SCAN),
+            messages.LASER_SCAN,
+            "s",
+        )
+        odom = messages.pose_of(
+            messages.decode(
+                messages.encode(messages.odometry(t, *relative(origin, pose)), messages.ODOMETRY),
+                messages.ODOMETRY,
+                "o",
+            )
+        )
+        bumper = maze.collides(pose[0], pose[1], robot.radius)
+        out = trial.step(
+            messages.beams(scan, robot.sensor_angles, 5.0), messages.nearest(scan, 5.0), t, odom, bumper
+        )
+        if out is None:
+            return trial
+        pose, t = drive(*pose, *out, robot.dt), t + robot.dt
+
+
+@pytest.mark.parametrize("maze, start, seed", [("corridor", None, 3), ("warehouse", "closed", 11)])
+def test_the_control_loop_on_float32_scans_is_the_simulators_trial(maze, start, seed):
+    maze = Maze.builtin(maze)
+    rules = random_rule_set(np.random.default_rng(seed), 50)
+    trial = _chain(rules, maze, start, 300)
+    got, want = trial.result(0.0), run_trial(rules, maze, start=start, max_steps=300)
+    assert (got.steps, got.collided) == (want.steps, want.collided)
+    assert got.distance == pytest.approx(want.distance, abs=1e-5)
+    np.testing.assert_allclose(got.trajectory, want.trajectory, atol=1e-5)
+    np.testing.assert_allclose(got.activity, want.activity, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(trial.step_strengths.sum(axis=0), got.activity, rtol=1e-12)
+    assert trial.step_strengths.shape == (got.steps, 50) and len(trial.step_distance) == got.steps

@@ -1,0 +1,306 @@
+"""The whole robot chain in real processes over a real router: robot-sim, robot-worker, a coordinator."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+import uuid
+
+import msgpack
+import numpy as np
+import pytest
+
+from coordinator.evaluation.launch import stop_processes
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.protocol import Request, decode_reply, encode_request, eval_key, info_key
+from shared.ros import messages, names
+from shared.rules import random_rule_set
+from shared.sim import Robot
+from tests import ros_cdr
+from tests.conftest import wait_for_workers
+from tests.helpers import animat, spawn
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def robot():
+    """A robot name of its own per test (topics live under it)."""
+    return f"r{uuid.uuid4().hex[:6]}"
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+    stop_processes(started)
+
+
+def start_chain(procs, router, namespace, robot, sim=("--lockstep",), worker=(), ros="bridge"):
+    """robot-sim and robot-worker (reset by the simulator's service); the worker's id is ``robot``."""
+    sim_proc = spawn(
+        "robot-sim", "--robot", robot, "--maze", "corridor", "--ros", ros, "--connect", router, *sim
+    )
+    procs.append(sim_proc)
+    assert "robot-sim" in sim_proc.stdout.readline(), sim_proc.stderr.read()
+    worker_proc = spawn(
+        "robot-worker",
+        "--robot",
+        robot,
+        "--ros",
+        ros,
+        "--reset",
+        "service:reset_positions",
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--id",
+        robot,
+        *worker,
+    )
+    procs.append(worker_proc)
+    return sim_proc, worker_proc
+
+
+def request(max_steps: int, seed: int = 0) -> bytes:
+    rules = random_rule_set(np.random.default_rng(seed), 50)
+    return encode_request(
+        Request(
+            rules[None], np.array([seed]), Maze.builtin("corridor"), None, Robot(), FuzzySystem(), max_steps
+        )
+    )
+
+
+def evaluate(session, namespace, worker_id, payload, timeout=60.0):
+    for reply in session.get(eval_key(namespace, worker_id), payload=payload, timeout=timeout):
+        assert reply.ok is not None, reply.err.payload.to_bytes()
+        return decode_reply(reply.ok.payload.to_bytes(), 1)[0]
+    raise AssertionError("no reply")
+
+
+def info(session, namespace, worker_id) -> dict:
+    for reply in session.get(info_key(namespace, worker_id), timeout=5):
+        return msgpack.unpackb(reply.ok.payload.to_bytes())
+    raise AssertionError("no info reply")
+
+
+class Recorder:
+    """Keep (arrival time, payload, attachment) of every sample on a key."""
+
+    def __init__(self, session, key):
+        self.samples = []
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        att = sample.attachment.to_bytes() if sample.attachment is not None else None
+        self.samples.append((time.monotonic(), sample.payload.to_bytes(), att))
+
+
+def test_mich1_through_lockstep_robot_sim_equals_the_in_process_run(
+    tmp_path, router, namespace, robot, session, procs
+):
+    start_chain(procs, router, namespace, robot)
+    wait_for_workers(session, namespace, 1)
+    args = ("--algorithm", "mich1", "--maze", "corridor", "--generations", "3", "--quiet")
+    animat("evolve", *args, "--connect", router, "--namespace", namespace, "--out", tmp_path / "robot")
+    animat("evolve", *args, "--in-process", "--out", tmp_path / "sim")
+    robot_gens, sim_gens = (
+        [json.loads(line) for line in (tmp_path / d / "generations.jsonl").read_text().splitlines()]
+        for d in ("robot", "sim")
+    )
+    assert len(robot_gens) == 3
+    # generation 0: the same trial, up to ranges travelling as float32
+    assert robot_gens[0]["best_steps"] == sim_gens[0]["best_steps"]
+    assert robot_gens[0]["collided"] == sim_gens[0]["collided"]
+    assert robot_gens[0]["best_distance"] == pytest.approx(sim_gens[0]["best_distance"], abs=1e-6)
+    got, want = (np.load(tmp_path / d / "generations" / "0000.npy") for d in ("robot", "sim"))
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_a_run_against_robot_sim_at_20x_real_time_completes(
+    tmp_path, router, namespace, robot, session, procs
+):
+    start_chain(procs, router, namespace, robot, sim=("--rate", "20"))
+    wait_for_workers(session, namespace, 1)
+    config = tmp_path / "short.toml"
+    config.write_text("[trial]\nmax_steps = 100\n")
+    animat(
+        "evolve",
+        "--algorithm",
+        "mich1",
+        "--maze",
+        "corridor",
+        "--generations",
+        "2",
+        "--config",
+        config,
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--out",
+        tmp_path / "run",
+        "--quiet",
+    )
+    records = (tmp_path / "run" / "generations.jsonl").read_text().splitlines()
+    assert len(records) == 2 and all(json.loads(r)["best_distance"] > 0.3 for r in records)
+
+
+def test_sigstop_on_robot_sim_stops_the_robot_within_stale_and_fails_the_trial(
+    router, namespace, robot, session, procs
+):
+    sim, _ = start_chain(procs, router, namespace, robot, worker=("--stale", "0.5"))
+    wait_for_workers(session, namespace, 1)
+    cmds = Recorder(session, f"{robot}/cmd_vel")
+    outcome = []
+    threading.Thread(
+        target=lambda: outcome.append(evaluate(session, namespace, robot, request(2000)))
+    ).start()
+    deadline = time.monotonic() + 30
+    while len(cmds.samples) < 20 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    status = info(session, namespace, robot)
+    assert status["robot"] == robot and status["state"] == "running" and status["kind"] == "robot"
+    assert status["trial_max_steps"] == 2000 and 0 < status["trial_step"] <= 2000
+    sim.send_signal(signal.SIGSTOP)
+    stopped = time.monotonic()
+    while not outcome and time.monotonic() < stopped + 10:
+        time.sleep(0.01)
+    assert outcome and isinstance(outcome[0], str), outcome
+    assert (
+        f"range data /{robot}/scan is stale" in outcome[0] or f"odometry /{robot}/odom is stale" in outcome[0]
+    )
+    twists = [(t, ros_cdr.Twist.deserialize(data)) for t, data, _ in cmds.samples]
+    moving = [t for t, tw in twists if tw.linear.x > 0]
+    zero = [t for t, tw in twists if tw.linear.x == 0 and tw.angular.z == 0 and t > moving[-1]]
+    assert zero, "no zero Twist after the robot went silent"
+    assert zero[0] - moving[-1] < 0.5 + 0.3  # the last command followed the last reading at once
+    sim.send_signal(signal.SIGCONT)
+
+
+@pytest.mark.parametrize("ros", ["bridge", "rmw"])
+def test_messages_on_the_wire_read_by_pycdr2(router, namespace, robot, session, procs, ros):
+    start_chain(procs, router, namespace, robot, ros=ros)
+    wait_for_workers(session, namespace, 1)
+    name = f"/{robot}/"
+    keys = {
+        t: names.data_key(ros, name + t, m)
+        for t, m in (("cmd_vel", messages.TWIST), ("scan", messages.LASER_SCAN), ("odom", messages.ODOMETRY))
+    }
+    rec = {t: Recorder(session, k) for t, k in keys.items()}
+    result = evaluate(session, namespace, robot, request(60, seed=5))
+    assert not isinstance(result, str), result
+    time.sleep(0.3)
+    twists = [ros_cdr.Twist.deserialize(d) for _, d, _ in rec["cmd_vel"].samples]
+    odoms = [ros_cdr.Odometry.deserialize(d) for _, d, _ in rec["odom"].samples]
+    scans = [ros_cdr.LaserScan.deserialize(d) for _, d, _ in rec["scan"].samples]
+    moving = [tw for tw in twists if tw.linear.x > 0]
+    assert len(moving) == result.steps and all(tw.linear.x == pytest.approx(0.1) for tw in moving)
+    assert all(abs(tw.angular.z) <= 0.5 for tw in moving)
+    assert len(scans[-1].ranges) == 360 and scans[-1].range_max == 5.0
+    # the signs: a counter-clockwise (positive) angular.z turns the robot counter-clockwise
+    turns = np.angle(np.exp(1j * np.diff(result.trajectory[:, 2].astype(float))))
+    np.testing.assert_allclose(turns, [tw.angular.z * 0.1 for tw in moving[1:]], atol=1e-5)
+    assert any(abs(t) > 1e-3 for t in turns)
+    assert all(o.header.frame_id == "odom" and o.child_frame_id == "base_footprint" for o in odoms)
+    if ros == "rmw":
+        tokens = [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=2) if r.ok]
+        mine = [t.split("/") for t in tokens if f"%{robot}" in t]
+        kinds = {(c[8], c[5], c[9]) for c in mine if len(c) > 9}
+        assert ("animat_robot_worker", "MP", f"%{robot}%cmd_vel") in kinds
+        assert {("animat_robot_worker", "MS", f"%{robot}%{t}") for t in ("scan", "odom")} <= kinds
+        assert ("animat_robot_sim", "MP", f"%{robot}%scan") in kinds
+        assert ("animat_robot_sim", "SS", f"%{robot}%reset_positions") in kinds
+        publisher = next(t for t in tokens if f"/MP/%/%{robot}/animat_robot_worker/" in t)
+        seqs = [names.read_attachment(a) for _, _, a in rec["cmd_vel"].samples]
+        assert [s for s, _, _ in seqs] == list(range(seqs[0][0], seqs[0][0] + len(seqs)))
+        assert all(gid == names.gid(publisher) for _, _, gid in seqs)
+        assert all(abs(ts / 1e9 - time.time()) < 60 for _, ts, _ in seqs)
+    else:
+        assert all(a is None for _, _, a in rec["cmd_vel"].samples)
+
+
+def test_a_worker_waits_for_its_robot_saying_which_topic_then_joins(router, namespace, robot, session, procs):
+    worker = spawn(
+        "robot-worker",
+        "--robot",
+        robot,
+        "--reset",
+        "service:reset_positions",
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--id",
+        robot,
+    )
+    procs.append(worker)
+    line = worker.stdout.readline()
+    assert f"waiting for /{robot}/scan (sensor_msgs/msg/LaserScan, zenoh key {robot}/scan)" in line
+    time.sleep(1)
+    assert not [r for r in session.liveliness().get(f"{namespace}/alive/worker/**", timeout=1) if r.ok]
+    procs.append(
+        spawn("robot-sim", "--robot", robot, "--maze", "corridor", "--lockstep", "--connect", router)
+    )
+    wait_for_workers(session, namespace, 1, timeout=30)
+
+
+def test_malformed_cdr_fails_the_trial_naming_the_topic_and_stops_the_robot(
+    router, namespace, robot, session, procs
+):
+    sim, _ = start_chain(procs, router, namespace, robot, worker=("--stale", "3"))
+    wait_for_workers(session, namespace, 1)
+    cmds = Recorder(session, f"{robot}/cmd_vel")
+    outcome = []
+    threading.Thread(
+        target=lambda: outcome.append(evaluate(session, namespace, robot, request(2000)))
+    ).start()
+    deadline = time.monotonic() + 30
+    while len(cmds.samples) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    sim.send_signal(signal.SIGSTOP)
+    time.sleep(0.1)
+    session.put(f"{robot}/scan", b"\x00\x01\x00\x00garbage")
+    while not outcome and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert outcome and outcome[0] == (
+        f"robot {robot}: topic /{robot}/scan: 11 bytes are not a sensor_msgs/msg/LaserScan in CDR "
+        "(SerdeError)"
+    )
+    last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
+    assert (last.linear.x, last.angular.z) == (0, 0)
+
+
+def test_robot_stop_stops_the_robot_and_its_trial(router, namespace, robot, session, procs):
+    start_chain(procs, router, namespace, robot, sim=("--rate", "5"))
+    wait_for_workers(session, namespace, 1)
+    cmds = Recorder(session, f"{robot}/cmd_vel")
+    outcome = []
+    threading.Thread(
+        target=lambda: outcome.append(evaluate(session, namespace, robot, request(2000)))
+    ).start()
+    deadline = time.monotonic() + 30
+    while len(cmds.samples) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    animat("robot-stop", robot, "--connect", router, "--namespace", namespace)
+    while not outcome and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert outcome == [f"robot {robot}: stopped by the operator"]
+    last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
+    assert (last.linear.x, last.angular.z) == (0, 0)
+    # the next trial waits for the operator, whatever --reset says
+    nxt = []
+    threading.Thread(target=lambda: nxt.append(evaluate(session, namespace, robot, request(20)))).start()
+    time.sleep(1.0)
+    assert not nxt and info(session, namespace, robot)["state"] == "resetting"
+    animat("robot-ready", robot, "--connect", router, "--namespace", namespace)
+    while not nxt and time.monotonic() < deadline + 30:
+        time.sleep(0.01)
+    assert nxt and nxt[0].steps == 20
