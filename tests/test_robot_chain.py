@@ -109,7 +109,18 @@ def test_mich1_through_lockstep_robot_sim_equals_the_in_process_run(
     start_chain(procs, router, namespace, robot)
     wait_for_workers(session, namespace, 1)
     args = ("--algorithm", "mich1", "--maze", "corridor", "--generations", "3", "--quiet")
-    animat("evolve", *args, "--connect", router, "--namespace", namespace, "--out", tmp_path / "robot")
+    animat(
+        "evolve",
+        *args,
+        "--evaluate-on",
+        "robot",
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--out",
+        tmp_path / "robot",
+    )
     animat("evolve", *args, "--in-process", "--out", tmp_path / "sim")
     robot_gens, sim_gens = (
         [json.loads(line) for line in (tmp_path / d / "generations.jsonl").read_text().splitlines()]
@@ -141,6 +152,8 @@ def test_a_run_against_robot_sim_at_20x_real_time_completes(
         "2",
         "--config",
         config,
+        "--evaluate-on",
+        "robot",
         "--connect",
         router,
         "--namespace",
