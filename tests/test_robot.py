@@ -139,15 +139,20 @@ def _chain(rules, maze, start, max_steps, rays=360):
         pose, t = drive(*pose, *out, robot.dt), t + robot.dt
 
 
-@pytest.mark.parametrize("maze, start, seed", [("corridor", None, 3), ("warehouse", "closed", 11)])
-def test_the_control_loop_on_float32_scans_is_the_simulators_trial(maze, start, seed):
-    maze = Maze.builtin(maze)
-    rules = random_rule_set(np.random.default_rng(seed), 50)
+@pytest.mark.parametrize(
+    "maze, start, seed, n_rules",
+    [("corridor", None, 3, 50), ("warehouse", "closed", 11, 50), ("warehouse", "open", 2, 4)],
+)
+def test_the_control_loop_on_float32_scans_is_the_simulators_trial(maze, start, seed, n_rules):
+    maze = Maze.builtin(maze)  # collisions with blame; 4 rules: a survivor with uncovered situations
+    rules = random_rule_set(np.random.default_rng(seed), n_rules)
     trial = _chain(rules, maze, start, 300)
     got, want = trial.result(0.0), run_trial(rules, maze, start=start, max_steps=300)
     assert (got.steps, got.collided) == (want.steps, want.collided)
     assert got.distance == pytest.approx(want.distance, abs=1e-5)
     np.testing.assert_allclose(got.trajectory, want.trajectory, atol=1e-5)
     np.testing.assert_allclose(got.activity, want.activity, rtol=1e-5, atol=1e-9)
-    np.testing.assert_allclose(trial.step_strengths.sum(axis=0), got.activity, rtol=1e-12)
-    assert trial.step_strengths.shape == (got.steps, 50) and len(trial.step_distance) == got.steps
+    for field in ("progress", "blame"):  # per-rule credit from the per-step record, as the kernel's
+        np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-4, atol=1e-7)
+    np.testing.assert_array_equal(got.uncovered, want.uncovered)
+    np.testing.assert_array_equal(got.uncovered_steps, want.uncovered_steps)

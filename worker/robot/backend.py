@@ -322,6 +322,7 @@ class RobotBackend:
             req.max_steps,
             self.setup.limits,
             int(req.seeds[index]),
+            req.blame_window,
         )
         self.state, self.trial_step, self.trial_max_steps = "running", 0, req.max_steps
         started = time.monotonic()

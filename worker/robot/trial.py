@@ -7,8 +7,8 @@ linear.x = the robot's speed and angular.z = −ω_max·θ/π (ROS turns
 counter-clockwise positive, the paper's θ clockwise), both clamped. The pose
 comes from odometry, relative to the pose at the trial's first reading and
 placed at the maze's start pose, so the trajectory draws on the maze. D,
-activity (the sum of each rule's firing strength where >= τ), steps and the
-collision flag are reckoned as the simulator reckons them: a step is a
+activity (the sum of each rule's firing strength where >= τ), Mich1's per-rule
+credit, steps and the collision flag are reckoned as the simulator reckons them: a step is a
 command followed by the motion it causes, seen at the next reading; a
 collision (bumper, or a range under the stop distance) ends the trial after
 its step.
@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.credit import BLAME_WINDOW, trial_credit
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.ros.messages import Pose
 from shared.sim import Robot, TrialResult
@@ -54,8 +55,9 @@ class RobotTrial:
     rules (R, 6); start: the maze's start pose (x m, y m, heading rad) the
     trajectory is drawn from; max_steps: the trial's length in control steps,
     also ended by the robot clock reaching max_steps · dt after the first reading.
-    Per-step firing strengths after τ (steps, R) and D (steps,) are kept in
-    ``step_strengths`` and ``step_distance`` for per-rule credit.
+    The per-step record (raw firing strengths, readings, distance from the start)
+    gives the result's per-rule credit through ``shared.credit.trial_credit``,
+    the kernel's own arithmetic.
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class RobotTrial:
         max_steps: int,
         limits: Limits = Limits(),
         seed: int = 0,
+        blame_window: int = BLAME_WINDOW,
     ) -> None:
         self.controller = FuzzyController(rules, fuzzy)
         self.start, self.robot, self.fuzzy, self.max_steps, self.limits, self.seed = (
@@ -77,13 +80,15 @@ class RobotTrial:
             limits,
             seed,
         )
+        self.blame_window = blame_window
         self.stop_distance = robot.radius if limits.stop_distance is None else limits.stop_distance
         self.steps = 0
         self.collided = False
         self.distance = 0.0
         self.activity = np.zeros(len(self.controller.rules))
-        self._strengths: list[np.ndarray] = []
-        self._reach: list[float] = []
+        self._strengths: list[np.ndarray] = []  # raw firing strengths (R,) per step
+        self._readings: list[np.ndarray] = []  # the five distances (m) per step
+        self._away: list[float] = []  # distance (m) from the start after each step
         self._poses: list[tuple[float, float, float]] = []
         self._origin: Pose | None = None
 
@@ -106,9 +111,10 @@ class RobotTrial:
             self._origin, self._t0 = pose, t
         else:
             x, y, h = self._place(pose)
-            self.distance = max(self.distance, math.hypot(x - self.start[0], y - self.start[1]))
+            away = math.hypot(x - self.start[0], y - self.start[1])
+            self.distance = max(self.distance, away)
             self._poses.append((x, y, h))
-            self._reach.append(self.distance)
+            self._away.append(away)
             if bumper or nearest < self.stop_distance:
                 self.collided = True
                 return None
@@ -117,25 +123,24 @@ class RobotTrial:
                 return None
         d = np.asarray(distances, dtype=float)[None]
         w = self.controller.strengths(d)[0]
-        taking_part = np.where(w >= self.fuzzy.cutoff, w, 0.0)
-        self.activity += taking_part
-        self._strengths.append(taking_part)
+        self.activity += np.where(w >= self.fuzzy.cutoff, w, 0.0)
+        self._strengths.append(w)
+        self._readings.append(d[0])
         self.steps += 1
         return command(float(self.controller.steer(d)[0]), self.robot, self.limits)
-
-    @property
-    def step_strengths(self) -> np.ndarray:
-        """(steps, R) firing strengths after τ (0 where under it), one row per control step."""
-        return np.array(self._strengths).reshape(-1, len(self.activity))
-
-    @property
-    def step_distance(self) -> np.ndarray:
-        """(steps seen,) D after each step whose outcome was seen."""
-        return np.array(self._reach)
 
     def result(self, wall_time: float) -> TrialResult:
         """The trial's TrialResult (fitness = D), its trajectory the poses after each step seen."""
         trajectory = np.array(self._poses, dtype=np.float32).reshape(-1, 3)
+        n_rules = len(self.activity)
+        credit = trial_credit(
+            np.array(self._strengths).reshape(-1, n_rules),
+            np.array(self._away),
+            self.collided,
+            np.array(self._readings).reshape(-1, 5),
+            self.fuzzy,
+            self.blame_window,
+        )
         return TrialResult(
             distance=self.distance,
             fitness=self.distance,
@@ -144,5 +149,9 @@ class RobotTrial:
             activity=self.activity.copy(),
             trajectory=trajectory,
             seed=self.seed,
+            progress=credit.progress,
+            blame=credit.blame,
+            uncovered=credit.uncovered,
+            uncovered_steps=credit.uncovered_steps,
             wall_time=wall_time,
         )
