@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import threading
 import time
@@ -317,3 +318,150 @@ def test_robot_stop_stops_the_robot_and_its_trial(router, namespace, robot, sess
     while not nxt and time.monotonic() < deadline + 30:
         time.sleep(0.01)
     assert nxt and nxt[0].steps == 20
+
+
+def test_a_wrong_topic_name_is_said_and_keeps_the_worker_out(router, namespace, robot, session, procs):
+    procs.append(
+        spawn("robot-sim", "--robot", robot, "--maze", "corridor", "--lockstep", "--connect", router)
+    )
+    worker = spawn(
+        "robot-worker",
+        "--robot",
+        robot,
+        "--odom",
+        "odometry",
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--id",
+        robot,
+    )
+    procs.append(worker)
+    lines = [worker.stdout.readline() for _ in range(2)]
+    assert any(
+        f"waiting for /{robot}/odometry (nav_msgs/msg/Odometry, zenoh key {robot}/odometry)" in line
+        for line in lines
+    ), lines
+    time.sleep(1)
+    assert not [r for r in session.liveliness().get(f"{namespace}/alive/worker/**", timeout=1) if r.ok]
+
+
+def test_sigterm_mid_trial_stops_the_robot_and_hands_the_request_back(
+    router, namespace, robot, session, procs
+):
+    _, worker = start_chain(procs, router, namespace, robot, sim=("--rate", "5"))
+    wait_for_workers(session, namespace, 1)
+    cmds = Recorder(session, f"{robot}/cmd_vel")
+    replies = []
+    threading.Thread(
+        target=lambda: replies.extend(
+            session.get(eval_key(namespace, robot), payload=request(2000), timeout=60)
+        )
+    ).start()
+    deadline = time.monotonic() + 30
+    while len(cmds.samples) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    worker.send_signal(signal.SIGTERM)
+    assert worker.wait(timeout=20) == 0
+    last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
+    assert (last.linear.x, last.angular.z) == (0, 0)
+    while not replies and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert replies and replies[0].err is not None
+    doc = msgpack.unpackb(replies[0].err.payload.to_bytes())
+    assert doc["retry"] is True and "shutting down" in doc["error"]
+
+
+def test_robot_sim_stops_its_base_when_cmd_vel_goes_silent(router, robot, session, procs):
+    procs.append(
+        spawn("robot-sim", "--robot", robot, "--maze", "warehouse", "--rate", "10", "--connect", router)
+    )
+    assert "robot-sim" in procs[-1].stdout.readline()
+    odom = Recorder(session, f"{robot}/odom")
+    time.sleep(0.5)
+    session.put(f"{robot}/cmd_vel", messages.encode(messages.twist(0.1, 0.0), messages.TWIST))
+    time.sleep(1.5)  # 15 s of its clock
+    xs = [ros_cdr.Odometry.deserialize(d).pose.pose.position.x for _, d, _ in odom.samples]
+    assert 0.03 <= xs[-1] <= 0.07  # about 0.5 s at 0.1 m/s, then stopped
+    assert xs[-1] == xs[-20]
+
+
+def test_range_topics_and_a_bumper(router, namespace, robot, session, procs):
+    """Five sensor_msgs/msg/Range topics and a std_msgs/msg/Bool bumper, from a robot made here."""
+    from shared.fuzzy import FuzzyController
+    from worker.robot.trial import Limits, command
+
+    topics = ["front", "l45", "l90", "r45", "r90"]
+    readings = [1.0, 2.0, 3.0, 4.0, math.inf]  # inf: nothing in range, read as 5 m
+    state = {"step": 0, "stop": False}
+    lock = threading.Lock()
+
+    def publish():
+        with lock:
+            n = state["step"]
+            t = 10.0 + 0.1 * n
+            session.put(
+                f"{robot}/odom", messages.encode(messages.odometry(t, 0.01 * n, 0.0, 0.0), messages.ODOMETRY)
+            )
+            session.put(f"{robot}/bumper", messages.encode(messages.boolean(n >= 10), messages.BOOL))
+            for topic, r in zip(topics, readings):
+                msg = messages.range_reading(t, r, 0.02, 4.5, topic)
+                session.put(f"{robot}/{topic}", messages.encode(msg, messages.RANGE))
+
+    def on_cmd(sample):
+        tw = ros_cdr.Twist.deserialize(sample.payload.to_bytes())
+        if tw.linear.x > 0:
+            with lock:
+                state["step"] += 1
+            publish()
+
+    sub = session.declare_subscriber(f"{robot}/cmd_vel", on_cmd)
+    threading.Thread(
+        target=lambda: [publish() or time.sleep(0.1) for _ in range(300) if not state["stop"]], daemon=True
+    ).start()
+    cmds = Recorder(session, f"{robot}/cmd_vel")
+    worker = spawn(
+        "robot-worker",
+        "--robot",
+        robot,
+        "--ranges",
+        ",".join(topics),
+        "--bumper",
+        "bumper",
+        "--connect",
+        router,
+        "--namespace",
+        namespace,
+        "--id",
+        robot,
+        "--stale",
+        "2",
+    )
+    procs.append(worker)
+    wait_for_workers(session, namespace, 1)
+    rules = random_rule_set(np.random.default_rng(4), 50)
+    payload = encode_request(
+        Request(rules[None], np.array([0]), Maze.builtin("corridor"), None, Robot(), FuzzySystem(), 100)
+    )
+    outcome = []
+    threading.Thread(target=lambda: outcome.append(evaluate(session, namespace, robot, payload))).start()
+    time.sleep(1.0)
+    assert info(session, namespace, robot)["state"] == "resetting"  # --reset manual waits for the operator
+    session.put(f"{namespace}/robot/{robot}/ready", b"")
+    deadline = time.monotonic() + 30
+    while not outcome and time.monotonic() < deadline:
+        time.sleep(0.01)
+    state["stop"] = True
+    sub.undeclare()
+    result = outcome[0]
+    assert not isinstance(result, str), result
+    assert (result.steps, result.collided) == (10, True) and result.distance == pytest.approx(0.1)
+    d = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    ctl = FuzzyController(rules)
+    v, w = command(float(ctl.steer(d)), Robot(), Limits())
+    moving = [ros_cdr.Twist.deserialize(p) for _, p, _ in cmds.samples]
+    moving = [tw for tw in moving if tw.linear.x > 0]
+    assert len(moving) == 10 and all((tw.linear.x, tw.angular.z) == (v, w) for tw in moving)
+    strengths = ctl.strengths(d)
+    np.testing.assert_allclose(result.activity, 10 * np.where(strengths >= 0.01, strengths, 0), rtol=1e-12)

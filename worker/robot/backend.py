@@ -39,7 +39,7 @@ NODE = "animat_robot_worker"
 SERVICE_TIMEOUT = 30.0
 """s to wait for the reset service's answer."""
 WAIT_NOTICE = 5.0
-"""s between "waiting for topic" notices."""
+"""s between "waiting for topic" notices (the first after 1 s)."""
 
 
 def robot_key(namespace: str, robot: str, what: str) -> str:
@@ -198,7 +198,7 @@ class RobotBackend:
         topics (on a stop: return at once)."""
         FuzzyController(np.ones((1, 6), dtype=np.int64)).steer(np.ones(5))
         FuzzyController(np.ones((1, 6), dtype=np.int64)).strengths(np.ones(5))
-        next_notice = time.monotonic()
+        next_notice = time.monotonic() + 1.0  # a robot that is up answers within a second
         with self._changed:
             while self._missing() and not self.stop.is_set():
                 now = time.monotonic()
