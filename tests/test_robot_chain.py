@@ -195,7 +195,7 @@ def test_sigstop_on_robot_sim_stops_the_robot_within_stale_and_fails_the_trial(
     moving = [t for t, tw in twists if tw.linear.x > 0]
     zero = [t for t, tw in twists if tw.linear.x == 0 and tw.angular.z == 0 and t > moving[-1]]
     assert zero, "no zero Twist after the robot went silent"
-    assert zero[0] - moving[-1] < 0.5 + 0.3  # the last command followed the last reading at once
+    assert zero[0] - moving[-1] < 0.5 + 0.2  # the last command followed the last reading at once
     sim.send_signal(signal.SIGCONT)
 
 

@@ -287,7 +287,8 @@ class RobotBackend:
                     f"range data {self.link.name(topic)} is stale "
                     f"(no new reading for {now - last:.2f} s > --stale {stale:g} s)"
                 )
-            self._changed.wait(min(0.05, stale))
+            deadline = min(last, odom.arrived) + stale  # the first moment something is stale
+            self._changed.wait(min(0.05, max(deadline - now, 0.0) + 1e-3))
 
     def _read(self, req: Request) -> tuple:
         """Decode the latest readings: (five distances, nearest range, stamp s, pose, bumper)."""

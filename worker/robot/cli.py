@@ -38,7 +38,6 @@ def _ros_arguments(p: argparse.ArgumentParser) -> None:
         help="how ROS 2 reaches zenoh: zenoh-bridge-ros2dds or rmw_zenoh (default bridge)",
     )
     p.add_argument("--domain", type=int, default=0, help="ROS domain id, with --ros rmw (default 0)")
-    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="animat's key prefix (default animat)")
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +48,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         description="Serve trial evaluations on a ROS 2 robot (docs/robot.md): kind robot, capacity 1.",
     )
     _ros_arguments(p)
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="animat's key prefix (default animat)")
     p.add_argument("--scan", default="scan", help="sensor_msgs/msg/LaserScan topic (default scan)")
     p.add_argument(
         "--ranges",

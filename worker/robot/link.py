@@ -30,6 +30,8 @@ class RosLink:
     def __init__(self, session: zenoh.Session, mode: str, namespace: str, node: str, domain: int = 0) -> None:
         if mode not in names.MODES:
             raise ValueError(f"--ros must be one of {', '.join(names.MODES)}, got {mode!r}")
+        if domain < 0:
+            raise ValueError(f"--domain must be 0 or more, got {domain}")
         self.session, self.mode, self.namespace, self.node, self.domain = (
             session,
             mode,
