@@ -347,7 +347,6 @@ class RobotBackend:
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()
-        self.trial = trial
         result = trial.result(time.monotonic() - started)
         self.say(f"robot {self.setup.robot}: {result.summary(req.robot)}, {result.wall_time:.1f} s wall")
         return result

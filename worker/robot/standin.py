@@ -15,7 +15,7 @@ Two clocks:
   a cmd_vel older than 0.5 s of its clock stops the base, as robot bases do.
 - ``lockstep``: one step per cmd_vel, so a trial through the whole chain is the
   simulator's trial (ranges travel as float32). While no command comes it
-  repeats its last readings (same stamps) every 0.2 s, as a live robot keeps
+  repeats its last readings (same stamps) every 0.1 s, as a live robot keeps
   publishing.
 """
 
@@ -38,7 +38,7 @@ from worker.robot.link import RosLink
 NODE = "animat_robot_sim"
 CMD_TIMEOUT = 0.5
 """s (robot clock): a base stops when its last cmd_vel is older than this."""
-REPEAT = 0.2
+REPEAT = 0.1
 """s of wall time between repeats of the last readings while a lockstep robot waits for commands."""
 
 
