@@ -24,6 +24,8 @@ from shared.protocol import DEFAULT_NAMESPACE, MAX_REQUEST_BYTES, check_namespac
 from shared.rules import random_rule_set
 from shared.sim import run_trial
 from worker.robot.cli import add_parsers as add_robot_parsers
+from worker.serve import MAX_QUEUED, MAX_SECONDS
+from worker.sim.backend import MAX_WORK
 
 
 def _version() -> str:
@@ -315,7 +317,7 @@ def _check_flags(
 def cmd_worker(args: argparse.Namespace) -> int:
     from worker.cli import run_worker
 
-    _check_flags(args, positive=("capacity", "max_request_bytes"))
+    _check_flags(args, positive=("capacity", "max_request_bytes", "max_queued", "max_work", "max_seconds"))
     return run_worker(args)
 
 
@@ -409,6 +411,25 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=MAX_REQUEST_BYTES,
         help=f"largest request accepted (default {MAX_REQUEST_BYTES})",
+    )
+    p.add_argument(
+        "--max-queued",
+        type=int,
+        default=MAX_QUEUED,
+        help=f"most requests waiting; more get a retryable 'busy' reply (default {MAX_QUEUED})",
+    )
+    p.add_argument(
+        "--max-work",
+        type=float,
+        default=MAX_WORK,
+        help=f"most rule evaluations, and most ray-box tests, in one request (default {MAX_WORK:.0e})",
+    )
+    p.add_argument(
+        "--max-seconds",
+        type=float,
+        default=MAX_SECONDS,
+        metavar="S",
+        help=f"abandon a request still running S s after it arrived (default {MAX_SECONDS:g})",
     )
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_worker)

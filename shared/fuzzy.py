@@ -16,8 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared import kernel
+from shared import checks, kernel
 from shared.rules import N_SENSORS, validate_rule_set
+
+MAX_MFS = 64
+"""Most MFs of one partition (the paper uses 3 input and 17 output MFs)."""
 
 
 def _default_output_centres() -> tuple[float, ...]:
@@ -34,12 +37,13 @@ class FuzzySystem:
 
     def __post_init__(self) -> None:
         for name in ("input_centres", "output_centres"):
-            c = np.asarray(getattr(self, name), dtype=float)
-            if c.ndim != 1 or len(c) < 2 or np.any(np.diff(c) <= 0):
-                raise ValueError(f"{name} must be >= 2 strictly increasing numbers, got {c}")
-            object.__setattr__(self, name, tuple(c.tolist()))
-        if not 0.0 <= self.cutoff <= 1.0:
-            raise ValueError(f"cutoff must lie in [0, 1], got {self.cutoff}")
+            c = checks.numbers(name, getattr(self, name))
+            if not 2 <= len(c) <= MAX_MFS or any(b <= a for a, b in zip(c, c[1:])):
+                raise ValueError(
+                    f"{name} must be 2 to {MAX_MFS} strictly increasing numbers, got {checks.short(c)}"
+                )
+            object.__setattr__(self, name, c)
+        object.__setattr__(self, "cutoff", checks.number("cutoff", self.cutoff, low=0.0, high=1.0))
 
     @property
     def n_input_mfs(self) -> int:

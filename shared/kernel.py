@@ -71,6 +71,54 @@ def clearance(x, y, width, height, boxes):
 
 
 @_jit
+def overlapping_boxes(boxes, events, start_rank, end_rank):
+    """A pair (i, j), i < j, of boxes sharing positive area, or (-1, -1): O(K log K).
+
+    Sweep over x: ``events`` (2K,) visits box k's right edge as k and its
+    left edge as K + k, sorted by x with right edges first at equal x (so
+    touching boxes never meet). While no pair is found, the boxes the sweep
+    line crosses have disjoint y ranges, so a new box [y0, y1) can only
+    overlap the crossed box with the largest y0 below y1. A Fenwick tree over
+    the boxes' sorted distinct y0 values finds it: ``start_rank[k]`` is box
+    k's y0 rank, ``end_rank[k]`` the number of distinct y0 values below its y1.
+    """
+    n = boxes.shape[0]
+    tree = np.zeros(n + 1, np.int64)
+    owner = np.full(n, -1, np.int64)
+    top = 1
+    while top * 2 <= n:
+        top *= 2
+    for e in events:
+        k = e - n if e >= n else e
+        p = start_rank[k]
+        if e >= n:
+            c, i = 0, end_rank[k]
+            while i > 0:  # crossed boxes with y0 below this box's y1
+                c += tree[i]
+                i -= i & -i
+            if c > 0:
+                pos, step = 0, top  # the c-th smallest crossed y0
+                while step > 0:
+                    if pos + step <= n and tree[pos + step] < c:
+                        pos += step
+                        c -= tree[pos]
+                    step //= 2
+                j = owner[pos]
+                if boxes[j, 3] > boxes[k, 1]:
+                    return min(j, k), max(j, k)
+            owner[p] = k
+            delta = 1
+        else:
+            owner[p] = -1
+            delta = -1
+        i = p + 1
+        while i <= n:
+            tree[i] += delta
+            i += i & -i
+    return -1, -1
+
+
+@_jit
 def memberships(value, centres, out):
     """Triangular-partition memberships of ``value`` into ``out`` (K,); shoulders at the ends."""
     out[:] = 0.0
@@ -307,21 +355,23 @@ def trials(
     input_centres,
     output_centres,
     cutoff,
-    max_steps,
+    until,
     width,
     height,
     boxes,
+    pose,
     distance,
     collided,
     steps,
     activity,
     trajectory,
     blame_window,
+    recent,
     progress,
     blame,
     situations,
 ):
-    """Run one trial per rule set (B, R, 6) from ``start`` (x, y, heading).
+    """Run one trial per rule set (B, R, 6) from ``start`` (x, y, heading), up to step ``until``.
 
     robot: (speed, dt, max_turn_rate, radius, max_range). noise: (B, T, S)
     additive sensor noise (T = 0: none). Outputs: distance (B,), collided (B,),
@@ -331,6 +381,12 @@ def trials(
     collision the sum of its taking-part strengths over the last ``blame_window``
     steps; situations (B, max_steps), per step the ``situation`` code of a step on
     which no rule took part, else -1.
+
+    The trial state is read and written back, so calls with increasing ``until``
+    continue the trials exactly: pose (B, 3) (start at ``start``), distance,
+    collided, steps, activity, progress, blame (start at 0), situations (start
+    at -1), and recent (B, max(blame_window, 1), R), each robot's ring buffer of
+    taking-part strengths. A robot that collided or reached ``until`` is left as it is.
     """
     speed, dt, max_turn_rate, radius, max_range = robot[0], robot[1], robot[2], robot[3], robot[4]
     n_sensors = angles.shape[0]
@@ -339,26 +395,23 @@ def trials(
     pts = np.empty(5)
     noisy = noise.shape[1] > 0
     record = trajectory.shape[1] > 0
-    recent = np.zeros((max(blame_window, 1), rule_sets.shape[1]))
     w = np.empty(rule_sets.shape[1])
     for b in range(rule_sets.shape[0]):
+        if collided[b]:
+            continue
         rules = rule_sets[b]
         act = activity[b]
-        act[:] = 0.0
-        progress[b, :] = 0.0
-        blame[b, :] = 0.0
-        situations[b, :] = -1
-        x, y, psi = start[0], start[1], start[2]
-        reach = 0.0
+        x, y, psi = pose[b, 0], pose[b, 1], pose[b, 2]
+        reach = distance[b]
         hit = False
-        n = 0
-        while n < max_steps:
+        n = steps[b]
+        while n < until:
             for s in range(n_sensors):
                 d = min(ray_distance(x, y, psi + angles[s], width, height, boxes), max_range)
                 if noisy:
                     d = min(max(d + noise[b, n, s], 0.0), max_range)
                 memberships(d, input_centres, mu[s])
-            row = recent[n % blame_window] if blame_window > 0 else w
+            row = recent[b, n % blame_window] if blame_window > 0 else w
             if _strengths(rules, mu, cutoff, act, agg, row) == 0:
                 situations[b, n] = situation(mu)
             theta = centroid(agg, output_centres, pts)
@@ -375,7 +428,8 @@ def trials(
                 hit = True
                 break
         if hit and blame_window > 0:
-            _blame(recent, n, blame_window, blame[b])
+            _blame(recent[b], n, blame_window, blame[b])
+        pose[b, 0], pose[b, 1], pose[b, 2] = x, y, psi
         distance[b] = reach
         collided[b] = hit
         steps[b] = n

@@ -26,13 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from shared import kernel
+from shared import checks, kernel
 
 SENSOR_ANGLES = (0.0, math.pi / 4, math.pi / 2, -math.pi / 4, -math.pi / 2)
 """Sensor directions from straight ahead, rad, in rule-field order (SPEC.md)."""
 MAX_RANGE = 5.0
 """Maximum sensor range, m."""
 BUILTIN = ("corridor", "warehouse")
+MAX_STARTS = 100
+"""Most named starts in one maze."""
 
 
 class MazeError(ValueError):
@@ -55,40 +57,40 @@ class Maze:
 
     def __post_init__(self) -> None:
         where = self.name
-        size = _floats(self.size, 2, where, "size")
-        if size[0] <= 0 or size[1] <= 0:
-            raise MazeError(where, f"size must be positive, got {list(size)}")
-        w, h = size
-        boxes = tuple(_floats(o, 4, where, f"obstacle {i}") for i, o in enumerate(self.obstacles))
-        for i, (x0, y0, x1, y1) in enumerate(boxes):
-            if not (x0 < x1 and y0 < y1):
-                raise MazeError(where, f"obstacle {i} {[x0, y0, x1, y1]} has zero or negative size")
-            if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
-                raise MazeError(
-                    where, f"obstacle {i} {[x0, y0, x1, y1]} lies outside the {w:g} x {h:g} m walls"
-                )
-        for i in range(len(boxes)):
-            for j in range(i):
-                a, b = boxes[i], boxes[j]
-                if min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1]):
-                    raise MazeError(where, f"obstacles {j} and {i} overlap")
+        w, h = _floats(self.size, 2, where, "size")
+        if w <= 0 or h <= 0:
+            raise MazeError(where, f"size must be positive, got {[w, h]}")
+        obstacles, boxes = _boxes(self.obstacles, where)
+        x0, y0, x1, y1 = boxes.T
+        outside = np.flatnonzero((x0 < 0) | (y0 < 0) | (x1 > w) | (y1 > h))
+        if len(outside):
+            box = boxes[outside[0]].tolist()
+            raise MazeError(where, f"obstacle {outside[0]} {box} lies outside the {w:g} x {h:g} m walls")
+        i, j = _overlapping(boxes)
+        if i >= 0:
+            raise MazeError(where, f"obstacles {i} and {j} overlap")
         if not isinstance(self.starts, dict) or not self.starts:
             raise MazeError(where, "needs at least one named start")
+        if len(self.starts) > MAX_STARTS:
+            raise MazeError(where, f"has {len(self.starts)} starts, more than {MAX_STARTS}")
         starts = {}
         for name, pose in self.starts.items():
-            x, y, psi = _floats(pose, 3, where, f"start {name!r}")
+            if not isinstance(name, str):
+                raise MazeError(where, f"start names must be strings, got {checks.short(name)}")
+            label = f"start {checks.short(name)}"
+            x, y, psi = _floats(pose, 3, where, label)
             if not (0 < x < w and 0 < y < h):
-                raise MazeError(where, f"start {name!r} ({x:g}, {y:g}) lies outside the walls")
-            for i, (x0, y0, x1, y1) in enumerate(boxes):
-                if x0 <= x <= x1 and y0 <= y <= y1:
-                    raise MazeError(where, f"start {name!r} ({x:g}, {y:g}) lies inside obstacle {i}")
-            starts[str(name)] = (x, y, psi)
+                raise MazeError(where, f"{label} ({x:g}, {y:g}) lies outside the walls")
+            inside = np.flatnonzero((x0 <= x) & (x <= x1) & (y0 <= y) & (y <= y1))
+            if len(inside):
+                raise MazeError(where, f"{label} ({x:g}, {y:g}) lies inside obstacle {inside[0]}")
+            starts[name] = (x, y, psi)
         goal = None if self.goal is None else _floats(self.goal, 2, where, "goal")
-        object.__setattr__(self, "size", size)
-        object.__setattr__(self, "obstacles", boxes)
+        object.__setattr__(self, "size", (w, h))
+        object.__setattr__(self, "obstacles", obstacles)
         object.__setattr__(self, "starts", starts)
         object.__setattr__(self, "goal", goal)
-        object.__setattr__(self, "_boxes", np.array(boxes, dtype=float).reshape(-1, 4))
+        object.__setattr__(self, "_boxes", boxes)
 
     # -- construction -------------------------------------------------------------------------
 
@@ -100,9 +102,12 @@ class Maze:
         for key in ("size", "starts"):
             if key not in doc:
                 raise MazeError(where, f"missing field {key!r}")
-        unknown = set(doc) - {"name", "size", "obstacles", "starts", "goal"}
+        unknown = [key for key in doc if key not in ("name", "size", "obstacles", "starts", "goal")]
         if unknown:
-            raise MazeError(where, f"unknown field {sorted(unknown)[0]!r}")
+            raise MazeError(where, f"unknown field {checks.short(unknown[0])}")
+        name = doc.get("name", where)
+        if not isinstance(name, str) or len(name) > 100:
+            raise MazeError(where, f"'name' must be a string of <= 100 characters, got {checks.short(name)}")
         if not isinstance(doc["starts"], dict):
             raise MazeError(where, "'starts' must map names to [x, y, heading]")
         if not isinstance(doc.get("obstacles", []), list):
@@ -112,7 +117,7 @@ class Maze:
             obstacles=tuple(doc.get("obstacles", ())),
             starts=dict(doc["starts"]),
             goal=doc.get("goal"),
-            name=str(doc.get("name", where)),
+            name=name,
         )
 
     @classmethod
@@ -216,9 +221,44 @@ class Maze:
 
 def _floats(value: object, n: int, where: str, what: str) -> tuple[float, ...]:
     try:
-        out = tuple(float(v) for v in value)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        raise MazeError(where, f"{what} must be {n} numbers, got {value!r}") from None
-    if len(out) != n or not all(math.isfinite(v) for v in out):
-        raise MazeError(where, f"{what} must be {n} finite numbers, got {value!r}")
-    return out
+        return checks.numbers(what, value, n)
+    except ValueError as exc:
+        raise MazeError(where, str(exc)) from None
+
+
+def _boxes(obstacles: object, where: str) -> tuple[tuple[tuple[float, ...], ...], np.ndarray]:
+    """Obstacles as tuples of numbers and as a (K, 4) float array, each x0 < x1, y0 < y1.
+
+    Vectorized: 10^5 obstacles take milliseconds; a bad one is then found one by one.
+    """
+    if not isinstance(obstacles, (list, tuple)):
+        raise MazeError(where, "'obstacles' must be a list of [x0, y0, x1, y1]")
+    try:
+        boxes = np.array(obstacles) if obstacles else np.zeros((0, 4))
+        usable = boxes.shape == (len(obstacles), 4) and boxes.dtype.kind in "iuf"
+        boxes = boxes.astype(float)
+        usable = usable and bool(np.all(np.abs(boxes) <= checks.LIMIT))  # also false for NaN
+    except (TypeError, ValueError, OverflowError):
+        usable = False
+    if not usable:
+        for i, o in enumerate(obstacles):
+            _floats(o, 4, where, f"obstacle {i}")  # names the first bad one
+        raise MazeError(where, "'obstacles' must be a list of [x0, y0, x1, y1]")
+    flat = np.flatnonzero((boxes[:, 0] >= boxes[:, 2]) | (boxes[:, 1] >= boxes[:, 3]))
+    if len(flat):
+        raise MazeError(where, f"obstacle {flat[0]} {boxes[flat[0]].tolist()} has zero or negative size")
+    return tuple(map(tuple, obstacles)), boxes
+
+
+def _overlapping(boxes: np.ndarray) -> tuple[int, int]:
+    """A pair of box indices (i < j) sharing positive area, or (-1, -1); O(K log K)."""
+    n = len(boxes)
+    if n < 2:
+        return -1, -1
+    edges = np.concatenate([boxes[:, 2], boxes[:, 0]])
+    events = np.lexsort((np.repeat([0, 1], n), edges))
+    y0s = np.unique(boxes[:, 1])
+    start_rank = np.searchsorted(y0s, boxes[:, 1])
+    end_rank = np.searchsorted(y0s, boxes[:, 3])
+    i, j = kernel.overlapping_boxes(boxes, events, start_rank, end_rank)
+    return int(i), int(j)

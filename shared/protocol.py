@@ -17,16 +17,22 @@ from dataclasses import dataclass
 import msgpack
 import numpy as np
 
+from shared import checks
 from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
-from shared.rules import N_SENSORS, validate_rule_set
+from shared.rules import FIELDS, N_SENSORS, validate_rule_set
 from shared.sim import Robot, TrialResult
 
 PROTOCOL_VERSION = 2
 DEFAULT_NAMESPACE = "animat"
 MAX_REQUEST_BYTES = 4 * 1024 * 1024
 """Default largest request a worker accepts (bytes); a Pitt1 generation is ~15 kB."""
+
+MAX_STEPS = 1_000_000
+"""Most steps per trial a request may ask for."""
+_MAX_MAP_LEN = 4096
+"""Most entries of any msgpack map in a request (a maze has at most 100 starts)."""
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -124,10 +130,13 @@ class Request:
     trajectories: bool = True
     request_id: str = ""
     blame_window: int = BLAME_WINDOW
+    timeout: float | None = None
+    """s from the request's arrival after which the worker abandons it (None: the worker's own limit)."""
 
 
 def encode_request(req: Request) -> bytes:
     rule_sets = np.asarray(req.rule_sets)
+    timeout = {} if req.timeout is None else {"timeout": float(req.timeout)}
     return msgpack.packb(
         {
             "protocol": PROTOCOL_VERSION,
@@ -141,6 +150,7 @@ def encode_request(req: Request) -> bytes:
             "max_steps": int(req.max_steps),
             "trajectories": bool(req.trajectories),
             "blame_window": int(req.blame_window),
+            **timeout,
         },
         use_bin_type=True,
     )
@@ -162,11 +172,16 @@ def _optional(doc: dict, name: str, kind: type, default):
     return value
 
 
+def check_size(size: int, max_bytes: int, what: str = "request") -> None:
+    """ProtocolError if a payload of ``size`` bytes is over the limit (checked before it is copied)."""
+    if size > max_bytes:
+        raise ProtocolError(f"{what} of {size} bytes exceeds the limit of {max_bytes} bytes")
+
+
 def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
-    if len(payload) > max_bytes:
-        raise ProtocolError(f"{what} of {len(payload)} bytes exceeds the limit of {max_bytes} bytes")
+    check_size(len(payload), max_bytes, what)
     try:
-        doc = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        doc = msgpack.unpackb(payload, raw=False, strict_map_key=False, max_map_len=_MAX_MAP_LEN)
     except Exception as exc:  # msgpack raises several unrelated types on garbage
         raise ProtocolError(f"{what} is not valid msgpack ({type(exc).__name__})") from None
     if not isinstance(doc, dict):
@@ -174,7 +189,7 @@ def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
     version = doc.get("protocol")
     if isinstance(version, bool) or version != PROTOCOL_VERSION:
         raise ProtocolError(
-            f"protocol version {doc.get('protocol')!r} not supported (this side speaks {PROTOCOL_VERSION})"
+            f"protocol version {checks.short(version)} not supported (this side speaks {PROTOCOL_VERSION})"
         )
     return doc
 
@@ -188,8 +203,15 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
     packed = _field(doc, "rule_sets", dict)
     shape = packed.get("shape")
     data = packed.get("data")
-    if not (isinstance(shape, list) and len(shape) == 3 and all(isinstance(n, int) and n > 0 for n in shape)):
-        raise ProtocolError(f"rule_sets.shape must be [B, R, 6] of positive integers, got {shape!r}")
+    if not (
+        isinstance(shape, list)
+        and len(shape) == 3
+        and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
+        and shape[2] == len(FIELDS)
+    ):
+        raise ProtocolError(
+            f"rule_sets.shape must be [B, R, 6] of positive integers, got {checks.short(shape)}"
+        )
     if not isinstance(data, bytes) or len(data) != 4 * shape[0] * shape[1] * shape[2]:
         raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
     rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
@@ -207,13 +229,16 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
         robot = Robot(**_field(doc, "robot", dict))
         fuzzy = FuzzySystem(**_field(doc, "fuzzy", dict))
     except TypeError as exc:
-        raise ProtocolError(f"request has a bad robot or fuzzy setting ({exc})") from None
+        raise ProtocolError(f"request has a bad robot or fuzzy setting ({checks.short(str(exc))})") from None
     max_steps = _field(doc, "max_steps", int)
-    if not 1 <= max_steps <= 1_000_000:
-        raise ProtocolError(f"max_steps must lie in 1..1000000, got {max_steps}")
+    if not 1 <= max_steps <= MAX_STEPS:
+        raise ProtocolError(f"max_steps must lie in 1..{MAX_STEPS}, got {max_steps}")
     blame_window = _optional(doc, "blame_window", int, BLAME_WINDOW)
     if isinstance(blame_window, bool) or not 0 <= blame_window <= 1_000_000:
         raise ProtocolError(f"blame_window must lie in 0..1000000, got {blame_window}")
+    timeout = doc.get("timeout")
+    if timeout is not None:
+        timeout = checks.number("request field 'timeout'", timeout, positive=True)
     return Request(
         rule_sets=rule_sets,
         seeds=np.array(seeds, dtype=np.int64),
@@ -225,6 +250,7 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
         trajectories=_optional(doc, "trajectories", bool, True),
         request_id=_optional(doc, "request_id", str, ""),
         blame_window=blame_window,
+        timeout=timeout,
     )
 
 

@@ -13,11 +13,12 @@ result is bit-identical to running that rule set alone.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared import kernel
+from shared import checks, kernel
 from shared.credit import BLAME_WINDOW, uncovered_situations
 from shared.fuzzy import FuzzySystem
 from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
@@ -25,6 +26,12 @@ from shared.rules import N_SENSORS, validate_rule_sets
 
 MAX_STEPS = 2000
 """Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
+CHUNK_WORK = 10**7
+"""Rule evaluations plus ray-box tests per kernel call between checks for abandoning (~0.05 s)."""
+
+
+class Abandoned(Exception):
+    """Trials stopped early because their caller's ``abandon`` check said so."""
 
 
 @dataclass(frozen=True)
@@ -42,16 +49,17 @@ class Robot:
 
     def __post_init__(self) -> None:
         for name in ("speed", "dt", "radius", "max_range"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"robot {name} must be positive, got {getattr(self, name)}")
-        if self.max_turn_rate < 0 or self.noise_sigma < 0:
-            raise ValueError("robot max_turn_rate and noise_sigma must be >= 0")
-        object.__setattr__(self, "sensor_angles", tuple(float(a) for a in self.sensor_angles))
-        if len(self.sensor_angles) != N_SENSORS:
+            object.__setattr__(self, name, checks.number(f"robot {name}", getattr(self, name), positive=True))
+        for name in ("max_turn_rate", "noise_sigma"):
+            object.__setattr__(self, name, checks.number(f"robot {name}", getattr(self, name), low=0.0))
+        object.__setattr__(self, "noise_bias", checks.number("robot noise_bias", self.noise_bias))
+        angles = checks.numbers("robot sensor_angles", self.sensor_angles)
+        if len(angles) != N_SENSORS:
             raise ValueError(
                 f"robot sensor_angles must hold {N_SENSORS} angles (one per rule input field), "
-                f"got {len(self.sensor_angles)}"
+                f"got {len(angles)}"
             )
+        object.__setattr__(self, "sensor_angles", angles)
 
 
 @dataclass
@@ -128,10 +136,15 @@ def run_trials(
     max_steps: int = MAX_STEPS,
     record_trajectory: bool = True,
     blame_window: int = BLAME_WINDOW,
+    abandon: Callable[[], bool] | None = None,
 ) -> list[TrialResult]:
     """Trials of rule sets (B, R, 6) in lock-step, one seed (B,) each (default 0).
 
     blame_window: steps before a collision whose taking-part rules are blamed (``blame``).
+    With ``abandon``, the steps run in chunks of about :data:`CHUNK_WORK` and
+    ``abandon()`` is asked between chunks; True stops the trials with
+    :class:`Abandoned`. Chunks continue the trials exactly: the results are
+    bit-identical to one unbroken run.
     """
     robot = robot or Robot()
     fuzzy = fuzzy or FuzzySystem()
@@ -163,36 +176,50 @@ def run_trials(
         )
     else:
         noise = np.zeros((n_batch, 0, n_sensors))
+    start_pose = np.array([x0, y0, psi0])
+    pose = np.tile(start_pose, (n_batch, 1))
     distance = np.zeros(n_batch)
     collided = np.zeros(n_batch, dtype=np.bool_)
     steps = np.zeros(n_batch, dtype=np.int64)
     activity = np.zeros((n_batch, n_rules))
     trajectory = np.zeros((n_batch, max_steps if record_trajectory else 0, 3), dtype=np.float32)
+    recent = np.zeros((n_batch, max(min(blame_window, max_steps), 1), n_rules))
     progress = np.zeros((n_batch, n_rules))
     blame = np.zeros((n_batch, n_rules))
-    situations = np.empty((n_batch, max_steps), dtype=np.int64)
-    kernel.trials(
-        rule_sets,
-        np.array([x0, y0, psi0]),
-        noise,
-        np.array([robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range]),
-        np.array(robot.sensor_angles),
-        np.array(fuzzy.input_centres),
-        np.array(fuzzy.output_centres),
-        float(fuzzy.cutoff),
-        int(max_steps),
-        *maze.size,
-        maze._boxes,
-        distance,
-        collided,
-        steps,
-        activity,
-        trajectory,
-        int(blame_window),
-        progress,
-        blame,
-        situations,
-    )
+    situations = np.full((n_batch, max_steps), -1, dtype=np.int64)
+    work_per_step = n_batch * (n_rules + n_sensors * (len(maze.obstacles) + 1))
+    chunk = max_steps if abandon is None else max(1, CHUNK_WORK // work_per_step)
+    until = 0
+    while until < max_steps:
+        until = min(until + chunk, max_steps)
+        kernel.trials(
+            rule_sets,
+            start_pose,
+            noise,
+            np.array([robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range]),
+            np.array(robot.sensor_angles),
+            np.array(fuzzy.input_centres),
+            np.array(fuzzy.output_centres),
+            float(fuzzy.cutoff),
+            until,
+            *maze.size,
+            maze._boxes,
+            pose,
+            distance,
+            collided,
+            steps,
+            activity,
+            trajectory,
+            int(blame_window),
+            recent,
+            progress,
+            blame,
+            situations,
+        )
+        if collided.all():
+            break
+        if until < max_steps and abandon is not None and abandon():
+            raise Abandoned(f"abandoned after {until} of {max_steps} steps")
     results = [
         TrialResult(
             distance=float(distance[b]),

@@ -277,14 +277,14 @@ def test_generation_records_are_published_on_the_run_key(tmp_path, router, names
     assert str(received[0].key_expr) == f"{namespace}/run/published/generation"
 
 
-def test_sigterm_finishes_queued_work_then_exits(namespace, workers, session):
+def test_sigterm_mid_request_stops_the_worker_at_once_with_retryable_replies(namespace, workers, session):
     (proc,) = workers(1)
     worker_id = proc.args[proc.args.index("--id") + 1]
     combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
     circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
     open_maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
     long = good_request(np.stack([circling] * 8))
-    long.maze, long.max_steps = open_maze, 50_000
+    long.maze, long.max_steps, long.trajectories = open_maze, 1_000_000, False  # minutes of work
     first = session.get(eval_key(namespace, worker_id), payload=encode_request(long), timeout=120)
     while not worker_info(session, namespace, worker_id)["busy"]:
         pass
@@ -293,12 +293,13 @@ def test_sigterm_finishes_queued_work_then_exits(namespace, workers, session):
     )
     while worker_info(session, namespace, worker_id)["queued"] < 1:
         pass
+    signalled = time.monotonic()
     proc.send_signal(signal.SIGTERM)
-    for replies, n in ((first, 8), (queued, 1)):  # both arrived before the stop: both are answered
+    for replies in (first, queued):  # neither could finish within the stop's grace: both go elsewhere
         (reply,) = list(replies)
-        assert reply.ok is not None, decode_error(reply.err.payload.to_bytes())
-        assert len(decode_reply(reply.ok.payload.to_bytes(), n)) == n
+        assert decode_error(reply.err.payload.to_bytes()) == (f"worker {worker_id} is shutting down", True)
     assert proc.wait(timeout=60) == 0
+    assert time.monotonic() - signalled < 10  # benchmarks/limits.py measures it: well under 1 s
     assert not [r for r in session.liveliness().get(f"{namespace}/alive/**", timeout=1) if r.ok]
 
 

@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared.maze import Maze, MazeError
 from tests import reference
@@ -116,3 +118,66 @@ def test_missing_field_and_bad_json(tmp_path):
 def test_touching_obstacles_are_allowed():
     maze = Maze(size=(4, 4), obstacles=[(1, 1, 2, 2), (2, 1, 3, 2)], starts={"s": (0.5, 0.5, 0)})
     assert len(maze.obstacles) == 2
+
+
+def _overlap(a, b) -> bool:
+    return min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
+
+
+_box = st.tuples(st.integers(0, 7), st.integers(0, 7), st.integers(1, 4), st.integers(1, 4)).map(
+    lambda t: (t[0], t[1], t[0] + t[2], t[1] + t[3])
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_box, max_size=12))
+def test_overlap_check_finds_an_overlapping_pair_exactly_when_one_exists(boxes):
+    """The O(K log K) sweep against all pairs: small integer boxes touch and share edges often."""
+    pairs = [(j, i) for i in range(len(boxes)) for j in range(i) if _overlap(boxes[i], boxes[j])]
+    doc = {"size": [12, 12], "obstacles": [list(b) for b in boxes], "starts": {"s": [11.9, 11.9, 0]}}
+    if not pairs:
+        assert len(Maze.from_dict(doc).obstacles) == len(boxes)
+        return
+    with pytest.raises(MazeError, match=r"obstacles \d+ and \d+ overlap") as err:
+        Maze.from_dict(doc)
+    j, i = (int(w) for w in str(err.value).split()[2:5:2])
+    assert (j, i) in pairs
+
+
+def test_a_large_grid_of_touching_obstacles_is_valid_and_one_overlap_is_found():
+    side = 200  # 40 000 obstacles
+    cells = [[x, y, x + 1.0, y + 1.0] for x in range(side) for y in range(side)]
+    doc = {"size": [side + 1.0, side + 1.0], "obstacles": cells, "starts": {"s": [side + 0.5, 0.5, 0]}}
+    assert len(Maze.from_dict(doc).obstacles) == side * side
+    doc["obstacles"] = [*cells, [150.5, 70.5, 150.7, 70.7]]
+    with pytest.raises(MazeError, match=f"obstacles {150 * side + 70} and {side * side} overlap"):
+        Maze.from_dict(doc)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"obstacles": [[1, 1, 2, float("nan")]]}, r"obstacle 0\[3\] must be a number in"),
+        ({"obstacles": [[1, 1, 2, float("inf")]]}, r"obstacle 0\[3\] must be a number in"),
+        ({"obstacles": [[1, 1, 2, "2"]]}, r"obstacle 0 must be 4 numbers, got \[1, 1, 2, '2'\]"),
+        ({"obstacles": [[1, 1, 2]]}, "obstacle 0 must be 4 numbers"),
+        ({"size": [4, 2e300]}, r"size\[1\] must be a number in"),
+        ({"starts": {"s": [0.5, 0.5, float("nan")]}}, r"start 's'\[2\] must be a number in"),
+        ({"name": ["x"]}, "'name' must be a string"),
+        ({"starts": {f"s{i}": [0.5, 0.5, 0] for i in range(101)}}, "has 101 starts, more than 100"),
+    ],
+)
+def test_maze_numbers_must_be_finite_and_in_range(change, message):
+    with pytest.raises(MazeError, match=message) as err:
+        Maze.from_dict({**GOOD, **change})
+    assert "\n" not in str(err.value)
+
+
+def test_a_deeply_nested_maze_field_gives_a_short_one_line_error():
+    deep: list = [1.0]
+    for _ in range(5000):
+        deep = [deep]
+    for change in ({"size": deep}, {"obstacles": [deep]}, {"starts": {"s": deep}}, {"goal": deep}):
+        with pytest.raises(MazeError, match="must be") as err:
+            Maze.from_dict({**GOOD, **change})
+        assert len(str(err.value)) < 200

@@ -120,3 +120,25 @@ def test_start_too_close_to_a_wall_and_bad_seeds_are_refused():
         bad = np.ones((2, 3, 6), dtype=int)
         bad[1, 0, 5] = 99
         run_trials(bad, Maze.builtin("corridor"))
+
+
+def test_trials_in_chunks_equal_one_unbroken_run_and_stop_when_abandoned(monkeypatch):
+    from shared import sim
+
+    rule_sets = random_rule_set(np.random.default_rng(5), 243, size=(6,))
+    rule_sets[0] = constant_steering(13)  # circles: runs all 700 steps
+    maze = Maze.builtin("warehouse")
+    kwargs = {"start": "open", "seeds": np.arange(6), "max_steps": 700}
+    whole = run_trials(rule_sets, maze, **kwargs)
+    monkeypatch.setattr(sim, "CHUNK_WORK", 1)  # one step per kernel call
+    asked = []
+    chunked = run_trials(rule_sets, maze, **kwargs, abandon=lambda: bool(asked.append(1)))
+    assert len(asked) == 699 and whole[0].steps == 700
+    for a, b in zip(whole, chunked):
+        assert (a.distance, a.steps, a.collided) == (b.distance, b.steps, b.collided)
+        for field in ("activity", "trajectory", "progress", "blame", "uncovered", "uncovered_steps"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert any(r.collided and r.blame.any() for r in whole)  # blame windows spanning many chunks
+    calls = iter(range(700))
+    with pytest.raises(sim.Abandoned, match="abandoned after 3 of 700 steps"):
+        run_trials(rule_sets, maze, **kwargs, abandon=lambda: next(calls) == 2)

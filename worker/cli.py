@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import socket
@@ -17,7 +18,7 @@ from worker.sim.backend import SimulatedBackend
 def run_worker(args: argparse.Namespace) -> int:
     host = check_name("host", socket.gethostname().split(".")[0] or "host")
     worker_id = check_name("worker id", args.id or f"{host}-{os.getpid()}")
-    backend = SimulatedBackend()
+    backend = SimulatedBackend(int(args.max_work))
     backend.warm_up()
     info = WorkerInfo(worker_id, backend.kind, args.capacity, PROTOCOL_VERSION, host)
     stop = threading.Event()
@@ -31,7 +32,16 @@ def run_worker(args: argparse.Namespace) -> int:
     except zenoh_config.Stopped:
         return 0
     with session:
-        Worker(session, info, backend, args.namespace, args.max_request_bytes).serve(stop)
+        Worker(
+            session,
+            info,
+            backend,
+            args.namespace,
+            args.max_request_bytes,
+            max_queued=args.max_queued,
+            max_seconds=args.max_seconds,
+        ).serve(stop)
+    gc.freeze()  # the interpreter's last collections over numba's objects would take ~1 s
     return 0
 
 

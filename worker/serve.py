@@ -4,10 +4,18 @@ The worker declares its evaluation queryable first and its liveliness token
 second (so a coordinator that sees the token can reach the queryable). Queries
 arrive on zenoh's callback thread and are queued; the main thread evaluates
 them one by one (CPU-bound: more cores, more worker processes). A malformed
-request gets an error reply naming what is wrong, and the worker goes on. On
-stop it finishes the requests that arrived before the stop, answers later ones
-with a retryable "shutting down" error (the coordinator sends them elsewhere
-at once), then withdraws its token and queryables.
+request gets an error reply naming what is wrong, and the worker goes on.
+
+Limits: a payload over the size limit is refused on arrival, before it is
+copied; with ``max_queued`` queries waiting, the next gets a retryable "busy"
+reply; a request still running ``max_seconds`` after it arrived (or its own
+``timeout``, if sooner) is abandoned between chunks of steps.
+
+On stop it keeps evaluating the requests that arrived before the stop for
+:data:`STOP_GRACE` s, then answers whatever is left, and everything that
+arrives after the stop, with a retryable "shutting down" error (the
+coordinator sends them elsewhere at once), and withdraws its token and
+queryables.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import queue
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from typing import Protocol
 
 import msgpack
@@ -27,13 +36,21 @@ from shared.protocol import (
     WorkerInfo,
     alive_key,
     alive_pattern,
+    check_size,
     decode_request,
     encode_error,
     encode_reply,
     eval_key,
     info_key,
 )
-from shared.sim import TrialResult
+from shared.sim import Abandoned, TrialResult
+
+MAX_QUEUED = 8
+"""Default most eval queries waiting (not counting the one running); more get a "busy" reply."""
+MAX_SECONDS = 600.0
+"""Default s after its arrival at which a request still running is abandoned."""
+STOP_GRACE = 0.3
+"""s after a stop during which requests that arrived before it are still evaluated."""
 
 
 class Retryable(Exception):
@@ -46,11 +63,29 @@ class Backend(Protocol):
 
     def warm_up(self) -> None: ...
 
-    def evaluate(self, req: Request) -> list[TrialResult | str]: ...
+    def evaluate(self, req: Request, abandon: Callable[[], bool]) -> list[TrialResult | str]:
+        """Per candidate a result or an error string; stop with ``Abandoned`` once ``abandon()``."""
+        ...
 
     def status(self) -> dict:
         """Backend fields for the info reply (docs/protocol.md §6)."""
         ...
+
+
+class _Abandon:
+    """The check a running request polls: past its deadline, or past the stop's grace."""
+
+    def __init__(self, worker: Worker, arrived: float, timeout: float) -> None:
+        self.worker, self.deadline, self.timeout = worker, arrived + timeout, timeout
+        self.reason = ""
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now > self.deadline:
+            self.reason = f"request abandoned: still running {self.timeout:g} s after it arrived"
+        elif self.worker.past_grace(now):
+            self.reason = "stop"
+        return bool(self.reason)
 
 
 class Worker:
@@ -63,14 +98,26 @@ class Worker:
         backend: Backend,
         namespace: str,
         max_request_bytes: int = MAX_REQUEST_BYTES,
+        max_queued: int = MAX_QUEUED,
+        max_seconds: float = MAX_SECONDS,
     ) -> None:
         self.session = session
         self.info = info
         self.backend = backend
         self.namespace = namespace
         self.max_request_bytes = max_request_bytes
+        self.max_queued = max_queued
+        self.max_seconds = max_seconds
         self.stats = {"requests": 0, "evaluations": 0, "errors": 0, "busy": False, "started": time.time()}
+        self._lock = threading.Lock()  # stats are counted on zenoh's threads and the main thread
         self._queries: queue.Queue = queue.Queue()
+        self._stop: threading.Event | None = None
+        self._stopped_at: float | None = None
+
+    def _count(self, **increments: int) -> None:
+        with self._lock:
+            for name, n in increments.items():
+                self.stats[name] += n
 
     def _reply_info(self, query: zenoh.Query) -> None:
         with query:
@@ -79,43 +126,79 @@ class Worker:
             query.reply(query.key_expr, msgpack.packb(doc))
 
     def _arrive(self, query: zenoh.Query) -> None:
+        """On zenoh's thread: refuse at once what is oversize or finds the queue full, else queue it."""
+        size = len(query.payload) if query.payload is not None else 0
+        try:
+            check_size(size, self.max_request_bytes)
+        except ValueError as exc:
+            self._count(requests=1, errors=1)
+            with query:
+                query.reply_err(encode_error(str(exc)))
+            return
+        if self._queries.qsize() >= self.max_queued:
+            self._count(requests=1)
+            busy = f"worker {self.info.worker_id} is busy ({self.max_queued} queries waiting)"
+            with query:
+                query.reply_err(encode_error(busy, retry=True))
+            return
         self._queries.put((time.monotonic(), query))
+
+    def stopped_at(self) -> float | None:
+        """When this worker first saw its stop (monotonic s), or None while it runs."""
+        if self._stopped_at is None and self._stop is not None and self._stop.is_set():
+            self._stopped_at = time.monotonic()
+        return self._stopped_at
+
+    def past_grace(self, now: float) -> bool:
+        """Stopped, and the grace for finishing earlier requests has run out."""
+        stopped = self.stopped_at()
+        return stopped is not None and now > stopped + STOP_GRACE
 
     def refuse(self, query: zenoh.Query) -> None:
         """Send the request elsewhere: this worker is shutting down."""
         with query:
             query.reply_err(encode_error(f"worker {self.info.worker_id} is shutting down", retry=True))
 
-    def handle(self, query: zenoh.Query) -> None:
+    def handle(self, query: zenoh.Query, arrived: float) -> None:
         """Answer one evaluation query: a reply, or an error reply saying what is wrong."""
         with query:
-            self.stats["requests"] += 1
-            payload = query.payload.to_bytes() if query.payload is not None else b""
+            self._count(requests=1)
+            self.stats["busy"] = True
             started = time.perf_counter()
+            abandon = _Abandon(self, arrived, self.max_seconds)
             try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
                 req = decode_request(payload, self.max_request_bytes)
                 if len(req.rule_sets) > self.info.capacity:
                     raise ValueError(
                         f"request of {len(req.rule_sets)} candidates exceeds this worker's capacity "
                         f"{self.info.capacity}"
                     )
-                self.stats["busy"] = True
-                outcomes = self.backend.evaluate(req)
+                if req.timeout is not None and req.timeout < abandon.timeout:
+                    abandon = _Abandon(self, arrived, req.timeout)
+                outcomes = self.backend.evaluate(req, abandon)
             except Retryable as exc:
                 query.reply_err(encode_error(str(exc), retry=True))
                 return
+            except Abandoned:
+                if abandon.reason == "stop":
+                    self.refuse(query)
+                    return
+                self._count(errors=1)
+                query.reply_err(encode_error(abandon.reason))
+                return
             except ValueError as exc:
-                self.stats["errors"] += 1
+                self._count(errors=1)
                 query.reply_err(encode_error(str(exc)))
                 return
             except Exception as exc:  # a bug must not take the worker down
-                self.stats["errors"] += 1
+                self._count(errors=1)
                 traceback.print_exc()
                 query.reply_err(encode_error(f"internal worker error: {type(exc).__name__}: {exc}"))
                 return
             finally:
                 self.stats["busy"] = False
-            self.stats["evaluations"] += sum(not isinstance(o, str) for o in outcomes)
+            self._count(evaluations=sum(not isinstance(o, str) for o in outcomes))
             reply = encode_reply(req.request_id, self.info.worker_id, outcomes, time.perf_counter() - started)
             query.reply(query.key_expr, reply)
 
@@ -131,19 +214,18 @@ class Worker:
         token = self.session.liveliness().declare_token(alive_key(ns, self.info))
         if ready is not None:
             ready.set()
-        stopped_at = None
+        self._stop = stop
         try:
             while True:
-                if stopped_at is None and stop.is_set():
-                    stopped_at = time.monotonic()
+                stopped = self.stopped_at()
                 try:
-                    arrived, query = self._queries.get(timeout=0.2)
+                    arrived, query = self._queries.get(timeout=0.1 if stopped is None else 0)
                 except queue.Empty:
-                    if stopped_at is not None:
+                    if stopped is not None:
                         break
                     continue
-                if stopped_at is None or arrived < stopped_at:
-                    self.handle(query)
+                if stopped is None or (arrived < stopped and not self.past_grace(time.monotonic())):
+                    self.handle(query, arrived)
                 else:
                     self.refuse(query)
         finally:

@@ -215,8 +215,11 @@ class RobotBackend:
 
     # -- one candidate ------------------------------------------------------------------------
 
-    def evaluate(self, req: Request) -> list:
-        """Per candidate a TrialResult, or the trial's one-line error."""
+    def evaluate(self, req: Request, abandon: Callable[[], bool] | None = None) -> list:
+        """Per candidate a TrialResult, or the trial's one-line error.
+
+        ``abandon`` is not polled: a robot trial stops on the worker's stop event itself.
+        """
         if self.stop.is_set():
             raise Retryable(f"robot worker for {self.setup.robot} is shutting down")
         outcomes = []
