@@ -18,12 +18,14 @@ from worker.sim.backend import SimulatedBackend
 def run_worker(args: argparse.Namespace) -> int:
     host = check_name("host", socket.gethostname().split(".")[0] or "host")
     worker_id = check_name("worker id", args.id or f"{host}-{os.getpid()}")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # first: a stop while warming up ends it cleanly
+        signal.signal(sig, lambda *_: stop.set())
     backend = SimulatedBackend(int(args.max_work))
     backend.warm_up()
+    if stop.is_set():
+        return 0
     info = WorkerInfo(worker_id, backend.kind, args.capacity, PROTOCOL_VERSION, host)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     if args.exit_with_parent:
         threading.Thread(target=_stop_when_orphaned, args=(os.getppid(), stop), daemon=True).start()
     config = zenoh_config.config_or_local_router(args)
