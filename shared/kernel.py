@@ -19,6 +19,11 @@ import numpy as np
 
 _jit = numba.njit(cache=True, nogil=True, fastmath=False)
 _TINY = 1e-12
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_TWO_PI = 2.0 * math.pi
+_2_POW_M53 = 2.0**-53
 
 
 @_jit
@@ -116,6 +121,42 @@ def overlapping_boxes(boxes, events, start_rank, end_rank):
             tree[i] += delta
             i += i & -i
     return -1, -1
+
+
+@_jit
+def splitmix64(seed, i):
+    """Output ``i`` (from 0) of SplitMix64 seeded with ``seed``, both uint64: random access.
+
+    z = seed + (i + 1) * 0x9E3779B97F4A7C15; z = (z ^ z >> 30) * 0xBF58476D1CE4E5B9;
+    z = (z ^ z >> 27) * 0x94D049BB133111EB; out = z ^ z >> 31, all mod 2**64.
+    """
+    z = seed + (i + np.uint64(1)) * _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return z ^ (z >> np.uint64(31))
+
+
+@_jit
+def sensor_normal(seed, step, sensor, n_sensors):
+    """A standard normal for (trial seed, step, sensor): counter-based, docs/model.md gives the algorithm.
+
+    k = step * n_sensors + sensor; a, b = SplitMix64 outputs 2k and 2k + 1;
+    u1 = ((a >> 11) + 1) / 2**53 in (0, 1], u2 = (b >> 11) / 2**53 in [0, 1);
+    Box-Muller: sqrt(-2 ln u1) * cos(2π u2).
+    """
+    k = np.uint64(step) * np.uint64(n_sensors) + np.uint64(sensor)
+    a = splitmix64(seed, k + k)
+    b = splitmix64(seed, k + k + np.uint64(1))
+    u1 = (float(a >> np.uint64(11)) + 1.0) * _2_POW_M53
+    u2 = float(b >> np.uint64(11)) * _2_POW_M53
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
+
+
+@_jit
+def sensor_normals(seeds, steps, sensors, n_sensors, out):
+    """sensor_normal of each (seed, step, sensor) of arrays (N,) -> out (N,)."""
+    for i in range(seeds.shape[0]):
+        out[i] = sensor_normal(seeds[i], steps[i], sensors[i], n_sensors)
 
 
 @_jit
@@ -349,7 +390,7 @@ def move(x, y, heading, theta, speed, dt, max_turn_rate):
 def trials(
     rule_sets,
     start,
-    noise,
+    seeds,
     robot,
     angles,
     input_centres,
@@ -373,8 +414,9 @@ def trials(
 ):
     """Run one trial per rule set (B, R, 6) from ``start`` (x, y, heading), up to step ``until``.
 
-    robot: (speed, dt, max_turn_rate, radius, max_range). noise: (B, T, S)
-    additive sensor noise (T = 0: none). Outputs: distance (B,), collided (B,),
+    robot: (speed, dt, max_turn_rate, radius, max_range, noise_bias, noise_sigma).
+    seeds: (B,) uint64 trial seeds of the sensor noise, drawn only when noise_sigma > 0
+    (``sensor_normal``; noise = noise_bias + noise_sigma * z). Outputs: distance (B,), collided (B,),
     steps (B,), activity (B, R), trajectory (B, T', 3) float32 (T' = 0: not recorded).
     Credit outputs (Mich1): progress (B, R), per rule the sum over steps of its
     taking-part strength times the step's gain in D (m); blame (B, R), after a
@@ -389,11 +431,12 @@ def trials(
     taking-part strengths. A robot that collided or reached ``until`` is left as it is.
     """
     speed, dt, max_turn_rate, radius, max_range = robot[0], robot[1], robot[2], robot[3], robot[4]
+    bias, sigma = robot[5], robot[6]
     n_sensors = angles.shape[0]
     mu = np.empty((n_sensors, input_centres.shape[0]))
     agg = np.empty(output_centres.shape[0])
     pts = np.empty(5)
-    noisy = noise.shape[1] > 0
+    noisy = sigma > 0.0 or bias != 0.0
     record = trajectory.shape[1] > 0
     w = np.empty(rule_sets.shape[1])
     for b in range(rule_sets.shape[0]):
@@ -409,7 +452,8 @@ def trials(
             for s in range(n_sensors):
                 d = min(ray_distance(x, y, psi + angles[s], width, height, boxes), max_range)
                 if noisy:
-                    d = min(max(d + noise[b, n, s], 0.0), max_range)
+                    e = bias + sigma * sensor_normal(seeds[b], n, s, n_sensors) if sigma > 0.0 else bias
+                    d = min(max(d + e, 0.0), max_range)
                 memberships(d, input_centres, mu[s])
             row = recent[b, n % blame_window] if blame_window > 0 else w
             if _strengths(rules, mu, cutoff, act, agg, row) == 0:

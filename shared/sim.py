@@ -103,6 +103,25 @@ class TrialResult:
         )
 
 
+def sensor_normal(seed: object, step: object, sensor: object) -> np.ndarray:
+    """The standard normal z of trial seed, step (from 0) and sensor (0..4); each broadcasts.
+
+    A sensor's noise at that step is noise_bias + noise_sigma · z (m). Counter-based
+    (SplitMix64 and Box-Muller, docs/model.md): a function of its three inputs only,
+    so any implementation reproduces it without numpy's generators.
+    """
+    seeds, steps, sensors = np.broadcast_arrays(
+        np.asarray(seed, dtype=np.uint64),
+        np.asarray(step, dtype=np.int64),
+        np.asarray(sensor, dtype=np.int64),
+    )
+    out = np.empty(seeds.shape)
+    kernel.sensor_normals(
+        *(np.ascontiguousarray(v.ravel()) for v in (seeds, steps, sensors)), N_SENSORS, out.ravel()
+    )
+    return out
+
+
 ADEQUATE_FRACTION = 0.4
 """An adequate trial reaches at least this fraction of the maze's diagonal (SPEC.md)."""
 
@@ -164,18 +183,6 @@ def run_trials(
             f"{robot.radius:g} m of a wall or obstacle"
         )
     n_sensors = len(robot.sensor_angles)
-    if robot.noise_sigma > 0 or robot.noise_bias != 0:
-        noise = (
-            np.stack(
-                [
-                    np.random.default_rng(int(s)).normal(0.0, robot.noise_sigma, (max_steps, n_sensors))
-                    for s in seeds
-                ]
-            )
-            + robot.noise_bias
-        )
-    else:
-        noise = np.zeros((n_batch, 0, n_sensors))
     start_pose = np.array([x0, y0, psi0])
     pose = np.tile(start_pose, (n_batch, 1))
     distance = np.zeros(n_batch)
@@ -195,8 +202,13 @@ def run_trials(
         kernel.trials(
             rule_sets,
             start_pose,
-            noise,
-            np.array([robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range]),
+            seeds.astype(np.uint64),
+            np.array(
+                [
+                    *(robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range),
+                    *(robot.noise_bias, robot.noise_sigma),
+                ]
+            ),
             np.array(robot.sensor_angles),
             np.array(fuzzy.input_centres),
             np.array(fuzzy.output_centres),

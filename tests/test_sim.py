@@ -6,7 +6,7 @@ import pytest
 
 from shared.maze import Maze
 from shared.rules import random_rule_set
-from shared.sim import MAX_STEPS, Robot, is_adequate, run_trial, run_trials
+from shared.sim import MAX_STEPS, Robot, is_adequate, run_trial, run_trials, sensor_normal
 
 EMPTY = Maze(size=(10.0, 10.0), starts={"centre": (5.0, 5.0, 0.0)}, name="empty")
 
@@ -142,3 +142,51 @@ def test_trials_in_chunks_equal_one_unbroken_run_and_stop_when_abandoned(monkeyp
     calls = iter(range(700))
     with pytest.raises(sim.Abandoned, match="abandoned after 3 of 700 steps"):
         run_trials(rule_sets, maze, **kwargs, abandon=lambda: next(calls) == 2)
+
+
+def _splitmix64(seed: int, i: int) -> int:
+    z = (seed + (i + 1) * 0x9E3779B97F4A7C15) % 2**64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) % 2**64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) % 2**64
+    return z ^ (z >> 31)
+
+
+def _normal(seed: int, step: int, sensor: int) -> float:
+    """docs/model.md's noise generator, written out with Python integers."""
+    k = 5 * step + sensor
+    a, b = _splitmix64(seed, 2 * k), _splitmix64(seed, 2 * k + 1)
+    u1, u2 = ((a >> 11) + 1) * 2.0**-53, (b >> 11) * 2.0**-53
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+def test_sensor_noise_is_the_documented_counter_based_normal():
+    assert _splitmix64(0, 0) == 0xE220A8397B1DCDAF and _splitmix64(0, 1) == 0x6E789E6AA1B965F4  # reference
+    vector = [  # docs/model.md
+        ((0, 0, 0), -0.452757740217458),
+        ((7, 0, 0), 1.3649922974572282),
+        ((7, 0, 1), -0.39652397525381783),
+        ((7, 1999, 4), 0.6298367081048651),
+        ((2**63 - 1, 999999, 4), -1.517698515848148),
+    ]
+    for args, z in vector:
+        assert float(sensor_normal(*args)) == _normal(*args) == z
+    rng = np.random.default_rng(3)
+    seeds, steps, sensors = rng.integers(0, 2**63, 500), rng.integers(0, 10**6, 500), rng.integers(0, 5, 500)
+    got = sensor_normal(seeds, steps, sensors)
+    assert got.tolist() == [_normal(int(a), int(b), int(c)) for a, b, c in zip(seeds, steps, sensors)]
+    many = sensor_normal(np.arange(400)[:, None], np.arange(500)[None, :], 2)  # 200 000 draws
+    assert abs(many.mean()) < 0.01 and abs(many.std() - 1) < 0.01
+
+
+def test_a_trial_senses_through_bias_plus_sigma_times_the_steps_normal():
+    from shared.fuzzy import FuzzyController
+
+    rules = constant_steering(13)
+    robot = Robot(noise_sigma=0.3, noise_bias=0.1)
+    room = Maze(size=(4.0, 3.0), starts={"s": (1.0, 1.2, 0.3)})  # every reading under 5 m
+    one = run_trial(rules, room, seed=9, robot=robot, max_steps=1)
+    clean = room.sense(*room.start_pose())
+    noisy = np.clip(clean + (0.1 + 0.3 * sensor_normal(9, 0, np.arange(5))), 0.0, 5.0)
+    w = FuzzyController(rules).strengths(noisy)
+    np.testing.assert_array_equal(one.activity, np.where(w >= 0.01, w, 0.0))
+    assert not np.array_equal(one.activity, run_trial(rules, room, seed=9, max_steps=1).activity)
