@@ -226,3 +226,30 @@ def test_quantiles_treat_never_as_infinite_and_ci_is_clopper_pearson():
     assert lo == 0 and hi == pytest.approx(1 - 0.025**0.5)  # exact: 1 - (α/2)^(1/n)
     lo, hi = proportion_ci(16, 20)
     assert (lo, hi) == pytest.approx((0.5634, 0.9427), abs=1e-4)
+
+
+@pytest.mark.slow
+def test_paper_claims_table_quotes_measures_and_judges_each_claim(tmp_path):
+    from coordinator.evaluation.evaluate import InProcessEvaluator
+    from coordinator.results.report import write_report
+    from coordinator.runs.evolve import StopFlag, trial_spec
+    from coordinator.runs.experiment import Experiment, run_all
+
+    small = (
+        (experiment_spec.BUILTIN_DIR / "paper.toml")
+        .read_text()
+        .replace("seeds = 20", "seeds = 2")
+        .replace('"pitt1"\n', '"pitt1"\ngenerations = 2\nconfig = { pitt1 = { population = 4 } }\n')
+        .replace(
+            '"mich1"\n', '"mich1"\ngenerations = 46\nconfig = { mich1 = { rules = 40, parents = 10 } }\n'
+        )
+    )
+    exp = Experiment.create(tmp_path / "exp", experiment_spec.parse(small, "paper.toml"))
+    run_all(exp, lambda c: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
+    write_report(exp.path, figures=False)
+    claims = report(exp.path)["claims"]
+    assert len(claims) == 12
+    for c in claims:
+        assert c["verdict"] in ("reproduced", "not reproduced", "contradicted")
+        assert c["section"].startswith("§") and c["quote"] and c["measured"] != "—" and c["rule"]
+    assert "| §5 | “Either of the two architectures" in (exp.path / "report.md").read_text()

@@ -204,6 +204,7 @@ class ArmRuns:
     runs: list[RunSummary]
     planned: int
     error: str | None
+    runs_dir: Path
 
     def about(self) -> dict:
         c = self.config
@@ -237,7 +238,7 @@ def collect(exp: Experiment) -> dict[str, ArmRuns]:
                         exp.run_dir(run), run_config.from_dict(arm.config_doc, {"seed": seed}), seed
                     )
                 )
-        arms[name] = ArmRuns(name, config, runs, len(exp.seeds), error)
+        arms[name] = ArmRuns(name, config, runs, len(exp.seeds), error, exp.path / "runs")
     return arms
 
 
@@ -251,7 +252,7 @@ def build(exp: Experiment, arms: dict[str, ArmRuns]) -> dict:
         "arms": {name: arm_statistics(a.about(), a.runs) for name, a in arms.items()},
         "comparisons": [compare(a, arms[a].runs, b, arms[b].runs) for a, b in exp.compare],
     }
-    claims = claims_for(exp.name, doc, arms)
+    claims = claims_for(exp.name, arms)
     if claims is not None:
         doc["claims"] = claims
     return doc

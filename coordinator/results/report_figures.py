@@ -1,10 +1,12 @@
 """An experiment's figures: median best D with its IQR band per arm, and the ECDF of trials to adequate.
 
-Arms on the same maze and start share a row of panels. A run that stopped early
-(until_adequate, target_fitness) keeps its last best D for the generations it
-did not run. The ECDF is the run-length distribution of evolutionary-computation
-benchmarking (COCO, IOHprofiler): the fraction of an arm's runs that had found an
-adequate rule set within x trials; runs that never did keep it below 1.
+Arms on the same maze and start share a row of panels. The curves are of the
+best-so-far D (the best of all generations up to each one: one Mich1 trial a
+generation makes the generation's own best too noisy to read); a run that
+stopped early (until_adequate, target_fitness) keeps its last value. The ECDF is
+the run-length distribution of evolutionary-computation benchmarking (COCO,
+IOHprofiler): the fraction of an arm's runs that had found an adequate rule set
+within x trials; runs that never did keep it below 1.
 """
 
 from __future__ import annotations
@@ -30,11 +32,12 @@ def _groups(arms: dict) -> dict[str, list]:
 
 
 def best_distance_curves(arm) -> tuple[np.ndarray, np.ndarray]:
-    """(runs, generation limit) best D per generation, forward-filled; and the trials at each generation."""
+    """(runs, generation limit) best-so-far D after each generation, forward-filled; and the trials
+    spent by each generation."""
     limit = max(arm.config.run.generations, max(len(r.records) for r in arm.runs))
     d = np.empty((len(arm.runs), limit))
     for i, run in enumerate(arm.runs):
-        values = [rec["best_distance"] for rec in run.records]
+        values = np.maximum.accumulate([rec["best_distance"] for rec in run.records])
         d[i, : len(values)] = values
         d[i, len(values) :] = values[-1]
     per_generation = getattr(arm.config.engine, "population", 1)
@@ -60,7 +63,7 @@ def save_figures(path: Path, arms: dict) -> list[str]:
         ax_t.set_xlabel("trials (log)")
         ax_t.set_xscale("log")
         for ax in (ax_g, ax_t):
-            ax.set_ylabel("best D (m), median and IQR")
+            ax.set_ylabel("best-so-far D (m): median, IQR")
             ax.set_title(title)
             ax.grid(alpha=0.3)
         ax_g.legend(fontsize="small")
@@ -75,10 +78,8 @@ def save_figures(path: Path, arms: dict) -> list[str]:
             reached = np.sort([r.trials_to_adequate for r in arm.runs if math.isfinite(r.trials_to_adequate)])
             _, budget = best_distance_curves(arm)
             top = max(top, budget[-1])
-            x = np.concatenate([reached, [budget[-1]]]) if len(reached) else np.array([1, budget[-1]])
-            y = np.concatenate([np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
-            if not len(reached):
-                y = np.zeros(2)
+            x = np.concatenate([[1], reached, [budget[-1]]])
+            y = np.concatenate([[0], np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
             ax.step(x, y, where="post", label=f"{arm.name} ({len(reached)}/{len(arm.runs)})")
         ax.set_xscale("log")
         ax.set_xlim(1, top)

@@ -31,11 +31,11 @@ def arms_table(arms: dict) -> list[str]:
     ]
     for name, a in arms.items():
         if a["state"] == "failed" and not a["runs"]:
-            lines.append(f"| {name} | failed: {a['error']} |" + " |" * 9)
+            lines.append(f"| {name} | failed: {_cell(a['error'])} |" + " |" * 9)
             continue
         ci = a["adequate_fraction_ci95"]
         frac = f"{a['adequate_runs']}/{a['runs']} ({ci[0]:.2f}–{ci[1]:.2f})" if ci is not None else "—"
-        runs = f"{a['runs']}/{a['runs_planned']}" + (f" (failed: {a['error']})" if a["error"] else "")
+        runs = f"{a['runs']}/{a['runs_planned']}" + (f" (failed: {_cell(a['error'])})" if a["error"] else "")
         lines.append(
             f"| {name} | {runs} | {frac} | {_num(a['median_generations_to_adequate'])} "
             f"({_iqr(a['generations_to_adequate_iqr'])}) | {_num(a['median_trials_to_adequate'])} "
@@ -62,12 +62,16 @@ def comparisons_table(comparisons: list[dict]) -> list[str]:
     return lines
 
 
+def _cell(text: str) -> str:
+    """Text for a markdown table cell: a | would end the cell."""
+    return text.replace("|", "\\|")
+
+
 def claims_table(claims: list[dict]) -> list[str]:
     lines = ["| § | claim (quoted) | measured | rule | verdict |", "|---|---|---|---|---|"]
     for c in claims:
-        lines.append(
-            f"| {c['section']} | “{c['quote']}” | {c['measured']} | {c['rule']} | **{c['verdict']}** |"
-        )
+        cells = [c["section"], f"“{c['quote']}”", c["measured"], c["rule"], f"**{c['verdict']}**"]
+        lines.append("| " + " | ".join(map(_cell, cells)) + " |")
     return lines
 
 

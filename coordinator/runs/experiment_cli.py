@@ -61,7 +61,6 @@ def _default_jobs(args: argparse.Namespace, pool) -> int:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.cli import _check_flags
     from coordinator.evaluation.evaluate import InProcessEvaluator
-    from coordinator.results.report import write_report
     from coordinator.runs import experiment_spec
     from coordinator.runs.evolve import StopFlag, trial_spec
     from coordinator.runs.experiment import Experiment, budget, run_all
@@ -139,6 +138,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 128 + (stop.signal or signal.SIGINT)
+    from coordinator.results.report import write_report  # scipy.stats: a second or two to import
+
     written = write_report(exp.path)
     errors = {e.arm: e.detail for e in ends if e.state == "failed"}
     ran = sum(e.state == "finished" for e in ends)
