@@ -68,7 +68,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     _check_flags(
         args,
-        positive=("workers", "batch_size", "timeout", "jobs"),
+        positive=("workers", "batch_size", "timeout", "sim_timeout", "robot_timeout", "jobs"),
         non_negative=("wait_workers", "wait_router"),
     )
     if args.resume:
@@ -113,16 +113,18 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
                 def make_evaluator(config):
                     return pool.evaluator(trial_spec(config), config.run.evaluate_on)
+
             jobs = _default_jobs(args, pool)
             progress.say(f"{jobs} runs in flight at once")
+            hooks = _Hooks(exp, progress, pool, args.namespace)
             ends = run_all(
                 exp,
                 make_evaluator,
                 jobs,
                 stop,
-                on_start=progress.start,
-                on_generation=progress.generation,
-                on_end=progress.end,
+                on_start=hooks.start,
+                on_generation=hooks.generation,
+                on_end=hooks.end,
             )
     finally:
         if pool is not None:
@@ -151,6 +153,45 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     for arm, error in errors.items():
         print(f"animat: arm {arm} failed: {error}", file=sys.stderr)
     return 1 if errors else 0
+
+
+class _Hooks:
+    """The progress display and, on zenoh, each run's :class:`RunPublisher` (so ``animat monitor``
+    follows an experiment's runs, as ``EXPERIMENT.ARM-seedS``)."""
+
+    def __init__(self, exp, progress, pool, namespace: str) -> None:
+        self.exp, self.progress, self.pool, self.namespace = exp, progress, pool, namespace
+        self.publishers: dict = {}
+
+    def start(self, run: str, arm: str) -> None:
+        self.progress.start(run, arm)
+        if self.pool is None:
+            return
+        from coordinator.evaluation.dispatch import RunPublisher
+        from shared.protocol import run_id_for
+
+        c = self.exp.arms[arm].config(0)
+        about = {
+            "algorithm": c.run.algorithm,
+            "maze": c.maze.name,
+            "start": c.run.start or c.maze.default_start,
+            "generations": c.run.generations,
+        }
+        run_id = run_id_for(f"{self.exp.path.name}.{run}")
+        self.publishers[run] = RunPublisher(self.pool.session, self.namespace, run_id, about)
+
+    def generation(self, run: str, record: dict) -> None:
+        self.progress.generation(run, record)
+        if run in self.publishers:
+            self.publishers[run].record(record)
+
+    def end(self, end) -> None:
+        self.progress.end(end)
+        publisher = self.publishers.pop(end.run, None)
+        if publisher is not None:
+            extra = {"error": end.detail} if end.state == "failed" else {}
+            publisher.status(end.state, **extra)
+            publisher.close()
 
 
 def cmd_report(args: argparse.Namespace) -> int:
