@@ -158,6 +158,8 @@ def test_report_has_the_keys_and_animat_report_rebuilds_it(tmp_path):
     (tmp_path / "exp/report.json").unlink()
     out = animat("report", tmp_path / "exp").stdout
     assert "report.json" in out and report(tmp_path / "exp") == doc
+    for figure in ("best_distance.png", "trials_to_adequate.png"):
+        assert (tmp_path / "exp" / figure).stat().st_size > 10_000
     assert "| pitt1-corridor | 2/2 |" in (tmp_path / "exp/report.md").read_text()
 
 

@@ -186,17 +186,17 @@ def paper_claims(arms: dict) -> list[dict]:
     else:
         out.append(_claim("§5, §6", q, "—", rule, UNTESTED))
 
-    both = p1c + m1c
+    both = {"Pitt1": p1c, "Mich1": m1c}
     q = "there were normally less than 5 rules with large turning angles as output in the best individual"
     rule = (
-        "corridor, best-ever rule set, active rules with |θ| ≥ π/2: reproduced if the median over both "
-        "algorithms' runs is below 5; contradicted if the lower quartile is 5 or more"
+        "corridor, best-ever rule set, active rules with |θ| ≥ π/2: reproduced if each algorithm's median "
+        "is below 5; contradicted if each algorithm's lower quartile is 5 or more"
     )
     out.append(_range_claim("§5", q, rule, both, lambda r: r.large_turn_rules, None, 5))
     q = "typically 20 to 50 rules became active at some point in a trial"
     rule = (
-        "corridor, best-ever rule set, rules that fired above the cut-off: reproduced if the median over "
-        "both algorithms' runs lies in 20..50; contradicted if the interquartile range lies wholly outside"
+        "corridor, best-ever rule set, rules that fired above the cut-off: reproduced if each algorithm's "
+        "median lies in 20..50; contradicted if each algorithm's interquartile range lies wholly outside"
     )
     out.append(_range_claim("§5", q, rule, both, lambda r: r.active_rules, 20, 50))
 
@@ -312,18 +312,22 @@ def _share_claim(section, quote, rule, pitt1, mich1, counted, value) -> dict:
     return _claim(section, quote, "; ".join(parts), rule, verdict)
 
 
-def _range_claim(section, quote, rule, runs, value, low, high) -> dict:
-    if not runs:
+def _range_claim(section, quote, rule, groups: dict, value, low, high) -> dict:
+    """A claim that a count lies in [low, high] (low None: below high), judged per algorithm."""
+    if not all(groups.values()):
         return _claim(section, quote, "—", rule, UNTESTED)
-    v = [value(r) for r in runs]
-    q1, med, q3 = np.percentile(v, [25, 50, 75])
-    lo, hi = (-math.inf if low is None else low), high
-    if low is None:
-        ok, out_of = med < hi, q1 >= hi
-    else:
-        ok, out_of = lo <= med <= hi, q3 < lo or q1 > hi
-    verdict = REPRODUCED if ok else CONTRADICTED if out_of else NOT_REPRODUCED
-    return _claim(section, quote, f"median {med:g} (IQR {q1:g}–{q3:g}) over {len(v)} runs", rule, verdict)
+    parts, ok, out_of = [], [], []
+    for label, runs in groups.items():
+        q1, med, q3 = np.percentile([value(r) for r in runs], [25, 50, 75])
+        if low is None:
+            ok.append(med < high)
+            out_of.append(q1 >= high)
+        else:
+            ok.append(low <= med <= high)
+            out_of.append(q3 < low or q1 > high)
+        parts.append(f"{label} median {med:g} (IQR {q1:g}–{q3:g})")
+    verdict = REPRODUCED if all(ok) else CONTRADICTED if all(out_of) else NOT_REPRODUCED
+    return _claim(section, quote, "; ".join(parts), rule, verdict)
 
 
 def _closed_start_adequate(arm) -> int:

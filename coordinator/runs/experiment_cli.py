@@ -109,7 +109,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             else:
                 from coordinator.evaluation.launch import WorkerPool
 
-                pool = WorkerPool(args, lambda: stop.requested, progress.say)
+                pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
 
                 def make_evaluator(config):
                     return pool.evaluator(trial_spec(config), config.run.evaluate_on)
@@ -153,6 +153,18 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     for arm, error in errors.items():
         print(f"animat: arm {arm} failed: {error}", file=sys.stderr)
     return 1 if errors else 0
+
+
+def _once(say):
+    """``say`` each distinct message once: every run's evaluator says the same things of the pool."""
+    said: set[str] = set()
+
+    def say_once(message: str) -> None:
+        if message not in said:
+            said.add(message)
+            say(message)
+
+    return say_once
 
 
 class _Hooks:
