@@ -118,13 +118,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from coordinator.results.figures import fitness_labels, save_fitness_figure
     from coordinator.runs.rundir import RunDirectory
 
-    runs = {}
+    runs, validations = {}, {}
     for label, run in zip(fitness_labels(args.runs), args.runs):
         records = RunDirectory(run).records()
         if not records:
             raise ValueError(f"{run}: no generations recorded (is it a run directory?)")
         runs[label] = records
-    print(f"wrote {save_fitness_figure(runs, args.output)}")
+        validations[label] = RunDirectory(run).validations()
+    print(f"wrote {save_fitness_figure(runs, args.output, validations)}")
     return 0
 
 
@@ -198,14 +199,15 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             "robot_timeout",
             "generations",
             "target_fitness",
+            "validate_every",
         ),
-        non_negative=("wait_workers", "wait_router", "seed"),
+        non_negative=("wait_workers", "wait_router", "seed", "validate_wait"),
     )
     network = zenoh_config.uses_network(args)
     if args.resume:
         run_dir = RunDirectory(args.resume)
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
-        routing.check_reachable(config.run.evaluate_on, args.in_process, network)
+        routing.check_reachable(config.run.evaluate_on, config.run.validate_on, args.in_process, network)
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -216,12 +218,14 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             "until_adequate": args.until_adequate or None,
             "target_fitness": args.target_fitness,
             "evaluate_on": args.evaluate_on,
+            "validate_on": args.validate_on,
+            "validate_every": args.validate_every,
         }
         config = run_config.load(args.config, overrides)
         if args.credit:
             config = run_config.with_credit(config, args.credit)
         s = config.run
-        routing.check_reachable(s.evaluate_on, args.in_process, network)
+        routing.check_reachable(s.evaluate_on, s.validate_on, args.in_process, network)
         out = (
             args.out or f"runs/{s.algorithm}-{config.maze.name}-seed{s.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
         )
@@ -235,7 +239,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         stop.signal = signum
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    evaluator = publisher = None
+    evaluator = publisher = validator = None
     try:
         with GenerationProgress(s.generations, engine.generation, args.quiet, args.json) as progress:
             progress.say(
@@ -247,6 +251,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                 progress(record)
                 if publisher is not None:
                     publisher.record(record)
+                if validator is not None:
+                    validator.after_generation(record["generation"])
 
             try:
                 evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say, s.evaluate_on)
@@ -261,7 +267,24 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     }
                     run_id = run_id_for(run_dir.path.name)
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
+                    if s.validate_on is not None:
+                        from coordinator.evaluation.validate import start_validator
+
+                        validator = start_validator(
+                            evaluator.session,
+                            args.namespace,
+                            trial_spec(config),
+                            run_dir,
+                            s.validate_on,
+                            s.validate_every,
+                            args.timeout,
+                            routing.timeouts_from(args),
+                            lambda: stop.requested,
+                            progress.say,
+                        )
                 outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
+                if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
+                    validator.after_generation(engine.generation - 1, last=True)
             except (Interrupted, zenoh_config.Stopped):
                 outcome = None
             except EvaluationError as exc:
@@ -271,7 +294,12 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             if publisher is not None:
                 stopped = outcome is None or outcome.reason == "stopped"
                 publisher.status("stopped" if stopped else "finished", generation=engine.generation)
+            if validator is not None:
+                finished = outcome is not None and outcome.reason != "stopped"
+                validator.close(args.validate_wait if finished else 0.0, lambda: stop.requested)
     finally:
+        if validator is not None:
+            validator.close(0.0)
         if publisher is not None:
             publisher.close()
         if evaluator is not None:
@@ -351,11 +379,11 @@ def cmd_workers(args: argparse.Namespace) -> int:
         for w in workers:
             print(json.dumps(w))
         return 0
-    print(f"{'worker':<24} {'kind':<6} {'capacity':>8} {'host':<16} {'served':>8} {'busy':>5}")
+    print(f"{'worker':<24} {'kind':<6} {'capacity':>8} {'host':<16} {'served':>8} {'busy':>5}  now")
     for w in workers:
         print(
             f"{w['worker_id']:<24} {w['kind']:<6} {w['capacity']:>8} {w['host']:<16} "
-            f"{w.get('evaluations', '?'):>8} {str(w.get('busy', '?')):>5}"
+            f"{w.get('evaluations', '?'):>8} {str(w.get('busy', '?')):>5}  {routing.worker_activity(w)}"
         )
     print(f"{len(workers)} workers alive")
     return 0

@@ -73,7 +73,8 @@ class ZenohEvaluator:
     """Evaluates candidates on the workers reachable through ``session``.
 
     kinds: the worker kinds it sends work to (None: every kind). Seconds per query: ``timeout``
-    for every kind, else ``timeouts[kind]``, else :func:`default_timeout`.
+    for every kind, else ``timeouts[kind]``, else :func:`default_timeout`. After :meth:`evaluate`,
+    ``served_by[i]`` is the id of the worker whose result candidate i got.
     """
 
     def __init__(
@@ -111,6 +112,7 @@ class ZenohEvaluator:
         pattern = alive_pattern(namespace)
         self.waiting = waiting or f"no {of_kind}workers alive on {pattern}: waiting for one to join"
         self.workers: dict[str, _Worker] = {}
+        self.served_by: list[str] = []
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
         self._ids = itertools.count()
@@ -184,6 +186,7 @@ class ZenohEvaluator:
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
         n = len(rule_sets)
         results: list[TrialResult | None] = [None] * n
+        served: list[str] = [""] * n
         pending: deque[int] = deque(range(n))
         failures: dict[int, list[tuple[str, str]]] = {i: [] for i in range(n)}
         remaining = n
@@ -238,6 +241,7 @@ class ZenohEvaluator:
                             requeue(_Query(q.worker, [i]), out)
                         else:
                             results[i] = out
+                            served[i] = q.worker
                             remaining -= 1
                 elif kind == "retry":  # not the candidates' fault: the worker is leaving
                     q = finish(key)
@@ -252,6 +256,7 @@ class ZenohEvaluator:
             for qid in list(self._queries):
                 finish(qid)
             raise
+        self.served_by = served
         return results  # type: ignore[return-value]
 
     def _no_workers(self, since: float) -> None:

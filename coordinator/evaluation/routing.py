@@ -14,6 +14,9 @@ import argparse
 EVALUATE_ON = ("sim", "robot", "any")
 """``[run] evaluate_on`` / ``--evaluate-on``: the worker kind that evaluates a run's candidates."""
 
+VALIDATE_ON = ("robot",)
+"""``[run] validate_on`` / ``--validate-on``: the worker kind that re-runs the best rule set."""
+
 
 def kinds_for(evaluate_on: str) -> frozenset[str] | None:
     """The worker kinds a run evaluating on ``evaluate_on`` uses; None: every kind."""
@@ -27,7 +30,7 @@ def timeouts_from(args: argparse.Namespace) -> dict[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``animat evolve``'s flags for worker kinds and per-kind timeouts."""
+    """``animat evolve``'s flags for worker kinds, per-kind timeouts and robot validation."""
     g = parser.add_argument_group("worker kinds (docs/robot.md)")
     g.add_argument(
         "--evaluate-on",
@@ -45,6 +48,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         metavar="S",
         help="seconds per query to a robot worker (default candidates x (2 x max_steps x dt + 300))",
+    )
+    g.add_argument(
+        "--validate-on",
+        choices=VALIDATE_ON,
+        help="every --validate-every generations, re-run the best rule set on a worker of this kind "
+        "and append sim D against its D to validation.jsonl (default: no validation; [run] validate_on)",
+    )
+    g.add_argument(
+        "--validate-every",
+        type=int,
+        metavar="K",
+        help="validate at generations 0, K, 2K, ... and the last (default 10; [run] validate_every)",
+    )
+    g.add_argument(
+        "--validate-wait",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="at the run's end, wait at most S seconds for validations still out (default 300)",
     )
 
 
@@ -65,14 +87,15 @@ def worker_activity(worker: dict) -> str:
     return "?" if busy is None else ("busy" if busy else "idle")
 
 
-def check_reachable(evaluate_on: str, in_process: bool, network: bool) -> None:
+def check_reachable(evaluate_on: str, validate_on: str | None, in_process: bool, network: bool) -> None:
     """A run on robot workers needs a zenoh network they can join: not --in-process, not the local pool."""
-    if evaluate_on != "robot":
-        return
-    if in_process:
-        raise ValueError("--evaluate-on robot needs workers over zenoh, not --in-process")
-    if not network:
-        raise ValueError(
-            "--evaluate-on robot needs a zenoh network a robot worker can join "
-            "(--connect, --listen or --zenoh-config): the local workers are simulated"
-        )
+    for flag, kind in (("--evaluate-on", evaluate_on), ("--validate-on", validate_on)):
+        if kind != "robot":
+            continue
+        if in_process:
+            raise ValueError(f"{flag} {kind} needs workers over zenoh, not --in-process")
+        if not network:
+            raise ValueError(
+                f"{flag} {kind} needs a zenoh network a robot worker can join "
+                "(--connect, --listen or --zenoh-config): the local workers are simulated"
+            )

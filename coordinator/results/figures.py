@@ -125,10 +125,25 @@ def fitness_labels(runs: list[str]) -> list[str]:
     return names if len(set(names)) == len(names) else [str(run) for run in runs]
 
 
-def save_fitness_figure(runs: dict[str, list[dict]], path: str | Path) -> Path:
-    """Best / mean / worst fitness per generation and per fitness evaluation, one colour a run."""
+def draw_reality_gap(ax, label: str, colour, validations: list[dict]) -> None:
+    """A run's validation.jsonl: simulator D and robot D of its best rule set against generations."""
+    x = [v["generation"] for v in validations]
+    sim, robot = [v["sim_distance"] for v in validations], [v["robot_distance"] for v in validations]
+    ax.plot(x, sim, "o-", color=colour, lw=1.5, label=f"{label} sim D")
+    ax.plot(x, robot, "s--", color=colour, lw=1, label=f"{label} robot D")
+
+
+def save_fitness_figure(
+    runs: dict[str, list[dict]], path: str | Path, validations: dict[str, list[dict]] | None = None
+) -> Path:
+    """Best / mean / worst fitness per generation and per fitness evaluation, one colour a run.
+
+    validations: per run label, its validation records; if any, a third panel draws the reality gap.
+    """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=100, sharey=True)
+    validations = {label: v for label, v in (validations or {}).items() if v}
+    panels = 3 if validations else 2
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4), dpi=100, sharey=True)
     colours = plt.get_cmap("tab10")
     for i, (label, records) in enumerate(runs.items()):
         colour = colours(i % 10)
@@ -141,6 +156,13 @@ def save_fitness_figure(runs: dict[str, list[dict]], path: str | Path) -> Path:
     axes[1].set_xlabel("fitness evaluations (trials)")
     axes[0].set_ylabel("fitness D (m)")
     axes[1].legend(fontsize=7, loc="lower right")
+    if validations:
+        for i, label in enumerate(runs):
+            if label in validations:
+                draw_reality_gap(axes[2], label, colours(i % 10), validations[label])
+        axes[2].set_xlabel("generation")
+        axes[2].set_title("reality gap: the best rule set, simulator D and robot D", fontsize=9)
+        axes[2].legend(fontsize=7, loc="lower right")
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -5,8 +5,9 @@ follows the runs' generation and status keys; records the subscription missed
 come from the history, or at the run's end from its end status. A run whose
 coordinator vanishes (its liveliness token goes) without an end status is
 reported gone. On a terminal it shows a live
-table; otherwise it prints one line per generation. With ``--run`` it exits
-when that run ends.
+table; otherwise it prints one line per generation, and one whenever a robot
+worker's state (idle, resetting, running) or trial progress changes (polled
+every 2 s). With ``--run`` it exits when that run ends.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from rich.live import Live
 from rich.table import Table
 
 from coordinator.evaluation.launch import list_workers
+from coordinator.evaluation.routing import worker_activity
 from shared.protocol import run_key
 
 
@@ -50,7 +52,7 @@ def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
             f"{r['wall_time']:.2f}",
         )
     pool = Table(title="workers", title_justify="left")
-    for col in ("worker", "kind", "capacity", "host", "served", "busy"):
+    for col in ("worker", "kind", "capacity", "host", "served", "busy", "now"):
         pool.add_column(col)
     for w in workers:
         pool.add_row(
@@ -60,9 +62,18 @@ def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
             w["host"],
             str(w.get("evaluations", "?")),
             str(w.get("busy", "?")),
+            worker_activity(w),
         )
     states = ", ".join(f"{k}: {v.get('state')}" for k, v in status.items()) or "no run seen yet"
     return Group(runs, pool, states)
+
+
+def _robot_lines(workers: list[dict], said: dict[str, str]) -> None:
+    """Off a terminal: a line for each robot worker whose state or trial progress changed."""
+    for w in workers:
+        if w["kind"] == "robot" and said.get(w["worker_id"]) != (now := worker_activity(w)):
+            said[w["worker_id"]] = now
+            print(f"worker {w['worker_id']}  {now}", flush=True)
 
 
 GRACE = 3.0  # s an end status may trail its coordinator's leaving
@@ -153,6 +164,7 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
     for name in list(records):
         flush(name)
     workers: list[dict] = []
+    robots_said: dict[str, str] = {}
     last_poll = 0.0
     last_heard = time.monotonic()
     code = 0
@@ -195,8 +207,10 @@ def monitor(session: zenoh.Session, namespace: str, run: str | None, give_up: fl
                         code = 1
             if code:
                 break
-            if live and time.monotonic() - last_poll > 2.0:
+            if time.monotonic() - last_poll > 2.0:
                 workers, last_poll = list_workers(session, namespace, timeout=1.0), time.monotonic()
+                if not live:
+                    _robot_lines(workers, robots_said)
             if live:
                 rows = sorted(
                     (r for run_records in records.values() for r in run_records.values()),

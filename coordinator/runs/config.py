@@ -1,8 +1,8 @@
 """A run's configuration: TOML sections -> validated dataclasses, and back to plain data.
 
 Sections (every key optional; SPEC.md's values are the defaults; see docs/config.md):
-``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness,
-evaluate_on;
+``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness, evaluate_on,
+validate_on, validate_every;
 ``[pitt1]`` / ``[mich1]`` the engine parameters; ``[robot]`` the simulated robot;
 ``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps, adequate_fraction, blame_window.
 """
@@ -17,7 +17,7 @@ from pathlib import Path
 from coordinator.engines.mich1 import Mich1, Mich1Config
 from coordinator.engines.operators import check_positive
 from coordinator.engines.pitt1 import Pitt1, Pitt1Config
-from coordinator.evaluation.routing import EVALUATE_ON
+from coordinator.evaluation.routing import EVALUATE_ON, VALIDATE_ON
 from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
@@ -44,6 +44,8 @@ class RunSettings:
     until_adequate: bool = False
     target_fitness: float | None = None
     evaluate_on: str = "sim"
+    validate_on: str | None = None
+    validate_every: int = 10
 
     def __post_init__(self) -> None:
         for name, kinds, what in (
@@ -69,6 +71,14 @@ class RunSettings:
             raise ValueError(
                 f"run.evaluate_on must be one of {', '.join(EVALUATE_ON)}, got {self.evaluate_on!r}"
             )
+        if self.validate_on is not None and self.validate_on not in VALIDATE_ON:
+            raise ValueError(f"run.validate_on must be {' or '.join(VALIDATE_ON)}, got {self.validate_on!r}")
+        if self.validate_on is not None and self.evaluate_on != "sim":
+            raise ValueError(
+                f"run.validate_on compares simulated with {self.validate_on} trials: it needs "
+                f"run.evaluate_on = sim, not {self.evaluate_on}"
+            )
+        check_positive("run.validate_every", self.validate_every)
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,14 @@ Layout::
     adequate.json, adequate.npy   the first adequate rule set (if one was found) and its trajectory
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
+    validation.jsonl     with [run] validate_on: one JSON record per validation on a robot
+                         (coordinator/evaluation/validate.py); kept on resume
     .lock                locked (lockf) by the process running the run, so no two run it at once
 
-Every file but generations.jsonl is written to a temporary name, fsynced and
-renamed, so a crash leaves the old or the new version, never a torn one;
-generations.jsonl is appended and fsynced a line at a time, and a torn last
-line is dropped on reading (the checkpoint, not the log, decides where a
+Every file but the .jsonl logs is written to a temporary name, fsynced and
+renamed, so a crash leaves the old or the new version, never a torn one; the
+logs are appended and fsynced a line at a time, and a torn last line is
+dropped on reading (the checkpoint, not the log, decides where a
 resumed run continues).
 """
 
@@ -70,6 +72,29 @@ def trial_summary(result: TrialResult) -> dict:
     }
 
 
+def _read_log(path: Path) -> list[dict]:
+    """The JSON lines of ``path`` (none if it does not exist); a torn last line is dropped."""
+    if not path.exists():
+        return []
+    lines = [line for line in path.read_text().splitlines() if line]
+    records = []
+    for i, line in enumerate(lines):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i < len(lines) - 1:
+                raise ValueError(f"{path}: line {i + 1} is not JSON") from None
+    return records
+
+
+def _append_log(path: Path, record: dict) -> None:
+    """Append one JSON line to ``path`` and fsync it."""
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
 class RunDirectory:
     """The files of one run (see the module docstring)."""
 
@@ -108,6 +133,10 @@ class RunDirectory:
     def generations_path(self) -> Path:
         return self.path / "generations.jsonl"
 
+    @property
+    def validation_path(self) -> Path:
+        return self.path / "validation.jsonl"
+
     def create(self, config: dict) -> None:
         """Start a new run here; refuses a directory that holds a run that finished a generation.
 
@@ -118,6 +147,7 @@ class RunDirectory:
             raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
         for stale in [*self.path.glob("*.json"), *self.path.glob("*.npy"), *self.path.glob("generations/*")]:
             stale.unlink()  # what a start that failed before its first record left
+        self.validation_path.unlink(missing_ok=True)
         (self.path / "generations").mkdir(parents=True, exist_ok=True)
         atomic_write(self.path / "config.json", (json.dumps(config, indent=1) + "\n").encode())
         self.generations_path.write_text("")
@@ -130,23 +160,17 @@ class RunDirectory:
 
     def records(self) -> list[dict]:
         """The generation records written so far (a torn last line, from a crash mid-append, is dropped)."""
-        if not self.generations_path.exists():
-            return []
-        lines = [line for line in self.generations_path.read_text().splitlines() if line]
-        records = []
-        for i, line in enumerate(lines):
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
-                if i < len(lines) - 1:
-                    raise ValueError(f"{self.generations_path}: line {i + 1} is not JSON") from None
-        return records
+        return _read_log(self.generations_path)
 
     def append_record(self, record: dict) -> None:
-        with open(self.generations_path, "a") as f:
-            f.write(json.dumps(record) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+        _append_log(self.generations_path, record)
+
+    def validations(self) -> list[dict]:
+        """The validation records written so far (validation.jsonl; none if the run validates nothing)."""
+        return _read_log(self.validation_path)
+
+    def append_validation(self, record: dict) -> None:
+        _append_log(self.validation_path, record)
 
     def keep_records_before(self, generation: int) -> None:
         """Drop records of generations >= ``generation`` (written after the last checkpoint)."""
