@@ -207,7 +207,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     if args.resume:
         run_dir = RunDirectory(args.resume)
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
-        routing.check_reachable(config.run.evaluate_on, config.run.validate_on, args.in_process, network)
+        routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -225,7 +225,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if args.credit:
             config = run_config.with_credit(config, args.credit)
         s = config.run
-        routing.check_reachable(s.evaluate_on, s.validate_on, args.in_process, network)
+        routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
         out = (
             args.out or f"runs/{s.algorithm}-{config.maze.name}-seed{s.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
         )
@@ -425,6 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="print only the final summary")
     p.add_argument("--json", action="store_true", help="print each generation's record as JSON on stdout")
     add_pool_arguments(p)
+    routing.add_validation_arguments(p)
     p.set_defaults(func=cmd_evolve)
 
     experiment_cli.add_parser(sub)

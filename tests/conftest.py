@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import signal
 import subprocess
 import time
 import uuid
@@ -48,6 +49,23 @@ def wait_for_workers(session: zenoh.Session, namespace: str, n: int, timeout: fl
             return
         time.sleep(0.1)
     raise AssertionError(f"{n} workers did not come up in {timeout} s")
+
+
+@pytest.fixture
+def robot():
+    """A robot name of its own per test (topics live under it)."""
+    return f"r{uuid.uuid4().hex[:6]}"
+
+
+@pytest.fixture
+def procs():
+    """Processes a test starts (e.g. the robot chain); stopped after it, a SIGSTOPped one resumed first."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+    stop_processes(started)
 
 
 @pytest.fixture

@@ -7,13 +7,11 @@ import math
 import signal
 import threading
 import time
-import uuid
 
 import msgpack
 import numpy as np
 import pytest
 
-from coordinator.evaluation.launch import stop_processes
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.protocol import Request, decode_reply, encode_request, eval_key, info_key
@@ -25,22 +23,6 @@ from tests.conftest import wait_for_workers
 from tests.helpers import animat, spawn
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def robot():
-    """A robot name of its own per test (topics live under it)."""
-    return f"r{uuid.uuid4().hex[:6]}"
-
-
-@pytest.fixture
-def procs():
-    started = []
-    yield started
-    for p in started:
-        if p.poll() is None:
-            p.send_signal(signal.SIGCONT)
-    stop_processes(started)
 
 
 def start_chain(procs, router, namespace, robot, sim=("--lockstep",), worker=(), ros="bridge"):

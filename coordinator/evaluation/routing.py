@@ -30,7 +30,7 @@ def timeouts_from(args: argparse.Namespace) -> dict[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``animat evolve``'s flags for worker kinds, per-kind timeouts and robot validation."""
+    """The flags for worker kinds and per-kind timeouts (``animat evolve``, ``animat experiment``)."""
     g = parser.add_argument_group("worker kinds (docs/robot.md)")
     g.add_argument(
         "--evaluate-on",
@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds per query to a robot worker (default candidates x (2 x max_steps x dt + 300))",
     )
+
+
+def add_validation_arguments(parser: argparse.ArgumentParser) -> None:
+    """``animat evolve``'s flags for validation on a robot (coordinator/evaluation/validate.py)."""
+    g = parser.add_argument_group("validation on a robot (docs/config.md)")
     g.add_argument(
         "--validate-on",
         choices=VALIDATE_ON,
@@ -87,7 +92,9 @@ def worker_activity(worker: dict) -> str:
     return "?" if busy is None else ("busy" if busy else "idle")
 
 
-def check_reachable(evaluate_on: str, validate_on: str | None, in_process: bool, network: bool) -> None:
+def check_reachable(
+    evaluate_on: str, in_process: bool, network: bool, validate_on: str | None = None
+) -> None:
     """A run on robot workers needs a zenoh network they can join: not --in-process, not the local pool."""
     for flag, kind in (("--evaluate-on", evaluate_on), ("--validate-on", validate_on)):
         if kind != "robot":

@@ -31,6 +31,7 @@ from coordinator.evaluation.evaluate import Interrupted, TrialSpec
 from coordinator.results.saved import SavedRuleSet, load_saved
 from coordinator.runs.rundir import RunDirectory
 from shared.protocol import alive_pattern
+from shared.sim import TrialResult
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class _Job:
     best: SavedRuleSet  # best.json after that generation, with its simulated trial
 
 
-def validation_record(job: _Job, worker: str, result, wall_time: float) -> dict:
+def validation_record(job: _Job, worker: str, result: TrialResult, round_trip: float) -> dict:
     """One line of validation.jsonl: the simulator's trial of the rule set against the robot's."""
     sim = job.best.trial
     return {
@@ -52,7 +53,8 @@ def validation_record(job: _Job, worker: str, result, wall_time: float) -> dict:
         "robot_distance": result.distance,
         "robot_collided": result.collided,
         "robot_steps": result.steps,
-        "wall_time": wall_time,
+        "wall_time": result.wall_time,
+        "round_trip": round_trip,
         "time": time.time(),
     }
 
@@ -120,7 +122,7 @@ class Validator:
         self.run_dir.append_validation(record)
         self.say(
             f"validation gen {job.generation:>4}  sim D {record['sim_distance']:.3f} m  robot D "
-            f"{record['robot_distance']:.3f} m  on {record['worker']} in {record['wall_time']:.1f} s"
+            f"{record['robot_distance']:.3f} m  on {record['worker']} in {record['round_trip']:.1f} s"
         )
 
     def close(self, wait: float, stop: Callable[[], bool] = lambda: False) -> None:
