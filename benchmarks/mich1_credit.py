@@ -27,14 +27,18 @@ from shared.sim import is_adequate, run_trials
 MAZES = ("corridor", "warehouse/open", "warehouse/closed")
 
 
-def first_adequate(engine, maze: Maze, start: str | None, seed: int, generations: int) -> int | None:
-    """Trials run up to and including the first adequate one, or None within ``generations``."""
+def first_adequate(
+    engine, maze: Maze, start: str | None, seed: int, generations: int, trial: dict
+) -> int | None:
+    """Trials run up to and including the first adequate one, or None within ``generations``.
+
+    trial: run_trials keywords (blame_window)."""
     trials = 0
     for generation in range(generations):
         candidates = engine.ask()
         results = run_trials(
             candidates, maze, start=start, seeds=trial_seeds(seed, generation, len(candidates)),
-            record_trajectory=False,
+            record_trajectory=False, **trial,
         )  # fmt: skip
         engine.tell(results)
         trials += len(results)
@@ -43,17 +47,23 @@ def first_adequate(engine, maze: Maze, start: str | None, seed: int, generations
     return None
 
 
-def parse_variant(text: str) -> tuple[str, Mich1Config | None]:
-    """'pitt1', or a Mich1 credit name followed by key=value settings of Mich1Config."""
+TRIAL_KEYS = {"blame_window": int}
+"""[trial] keys a variant may set."""
+
+
+def parse_variant(text: str) -> tuple[Mich1Config | None, dict]:
+    """'pitt1', or a Mich1 credit name, each followed by key=value settings of Mich1Config or
+    TRIAL_KEYS: (the Mich1 config or None for Pitt1, run_trials keywords)."""
     name, *settings = text.split()
-    if name == "pitt1":
-        return text, None
     values: dict = {"credit": name}
+    trial: dict = {}
     for setting in settings:
         key, value = setting.split("=")
-        kind = type(getattr(Mich1Config(), key))
-        values[key] = kind(value)
-    return text, Mich1Config(**values)
+        if key in TRIAL_KEYS:
+            trial[key] = TRIAL_KEYS[key](value)
+        else:
+            values[key] = type(getattr(Mich1Config(), key))(value)
+    return (None if name == "pitt1" else Mich1Config(**values)), trial
 
 
 def quartiles(trials: list[int | None]) -> str:
@@ -78,15 +88,15 @@ def main() -> None:
         maze_name, _, start = maze_start.partition("/")
         maze = Maze.builtin(maze_name)
         for text in args.variants:
-            label, config = parse_variant(text)
+            config, trial = parse_variant(text)
             started = time.perf_counter()
             trials = []
             for seed in range(1, args.seeds + 1):
                 engine = Pitt1(seed=seed) if config is None else Mich1(config, seed=seed)
-                trials.append(first_adequate(engine, maze, start or None, seed, args.generations))
+                trials.append(first_adequate(engine, maze, start or None, seed, args.generations, trial))
             reached = sum(t is not None for t in trials)
             print(
-                f"| {maze_start} | {label} | {reached}/{args.seeds} | {quartiles(trials)} | "
+                f"| {maze_start} | {text} | {reached}/{args.seeds} | {quartiles(trials)} | "
                 f"{time.perf_counter() - started:.0f} |",
                 flush=True,
             )

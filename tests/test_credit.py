@@ -1,9 +1,11 @@
 """Mich1's per-rule credit fields: the kernel's and the pure function's agree, and mean what they say."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from coordinator.engines.mich1 import Mich1, Mich1Config
+from coordinator.engines.mich1 import Mich1, Mich1Config, niche_sizes
 from shared import kernel
 from shared.credit import trial_credit, uncovered_situations
 from shared.fuzzy import FuzzyController, FuzzySystem
@@ -138,12 +140,29 @@ def test_covering_turns_the_most_visited_uncovered_situations_into_rules():
     assert np.all((engine.genes[-2:, 5] >= 1) & (engine.genes[-2:, 5] <= 17))
 
 
+def test_niche_shares_strength_among_rules_of_one_antecedent():
+    config = Mich1Config(rules=6, parents=2, credit="niche", rate=1.0, covering=0)
+    engine = Mich1(config, seed=3)
+    rules = np.array([[1, 1, 1, 1, 1, 5]] * 3 + [[2, 2, 2, 2, 2, 9], [3, 3, 3, 3, 3, 9], [3, 3, 3, 3, 3, 1]])
+    engine.genes = rules.copy()
+    assert niche_sizes(rules).tolist() == [3, 3, 3, 1, 2, 2]
+    # strengths after the trial (rate 1: the payoff per unit activity): 0.01, 0.01, 0.01, 0.005, 0.008, 0
+    progress = [0.01, 0.01, 0.01, 0.005, 0.008, 0.0]
+    engine.tell([credit_result(6, np.ones(6), progress, np.zeros(6))])
+    # shared: 0.0033 for each copy, 0.005, 0.004, 0: the lone rule and the better of the two far rules
+    np.testing.assert_array_equal(engine.genes[:2], rules[[3, 4]])
+    plain = Mich1(dataclasses.replace(config, credit="zcs"), seed=3)
+    plain.genes = rules.copy()
+    plain.tell([credit_result(6, np.ones(6), progress, np.zeros(6))])
+    np.testing.assert_array_equal(plain.genes[:2], rules[[0, 1]])  # unshared: two copies of one rule
+
+
 def test_a_credit_that_needs_credit_fields_says_so():
     result = credit_result(200, np.ones(200), [], [])
     with pytest.raises(ValueError, match="needs the trial's per-rule progress and blame"):
         Mich1(Mich1Config(credit="zcs")).tell([result])
     Mich1(Mich1Config(credit="paper")).tell([result])  # the paper's credit needs only the totals
-    with pytest.raises(ValueError, match="mich1.credit must be one of paper, progress, strength, zcs"):
+    with pytest.raises(ValueError, match="mich1.credit must be one of paper, progress, strength, zcs, niche"):
         Mich1Config(credit="bucket")
 
 

@@ -24,16 +24,17 @@ from coordinator.engines.operators import check_positive, check_probability, jit
 from shared.rules import N_INPUT_MFS, N_OUTPUT_MFS, N_SENSORS, random_rule_set
 from shared.sim import TrialResult
 
-CREDITS = ("paper", "progress", "strength", "zcs")
+CREDITS = ("paper", "progress", "strength", "zcs", "niche")
 """Mich1 credit assignments (docs/model.md, "Mich1 credit"): the paper's activity × D; per-trial
-progress minus blame; a persistent strength moved by progress minus blame; strength plus covering."""
+progress minus blame; a persistent strength moved by progress minus blame; strength plus covering;
+strength plus covering, selected on strength shared among the rules of one antecedent."""
 
 
 @dataclass(frozen=True)
 class Mich1Config:
     """Table 3 and the credit assignment. rules: the population (rules in the one rule set);
     parents: rules kept; credit: one of CREDITS; rate: strength learning rate β; blame_weight:
-    λ, m of progress one unit of blame cancels; covering: most new rules per trial (zcs)."""
+    λ, m of progress one unit of blame cancels; covering: most new rules per trial (zcs, niche)."""
 
     rules: int = 200
     parents: int = 50
@@ -86,9 +87,15 @@ def offspring(parents, fitness, u, crossover):
     return children
 
 
+def niche_sizes(rules: np.ndarray) -> np.ndarray:
+    """Per rule (R,): how many rules of the set (R, 6) have its antecedent (its five input fields)."""
+    _, index, counts = np.unique(rules[:, :N_SENSORS], axis=0, return_inverse=True, return_counts=True)
+    return counts[index.ravel()]
+
+
 class Mich1(Engine):
     """The Mich1 engine: seeded, pure, no I/O. ``genes``: the one rule set, (rules, 6);
-    ``strength``: (rules,) each rule's persistent strength (credits strength and zcs)."""
+    ``strength``: (rules,) each rule's persistent strength (credits strength, zcs and niche)."""
 
     name = "mich1"
     config_class = Mich1Config
@@ -152,14 +159,14 @@ class Mich1(Engine):
             fitness = self.payoff(result)
         else:
             self.reinforce(result)
-            fitness = self.strength
+            fitness = self.strength / niche_sizes(self.genes) if c.credit == "niche" else self.strength
         order = np.argsort(-fitness, kind="stable")[: c.parents]
         parents, parent_fitness = self.genes[order], fitness[order]
         n_children = c.rules - c.parents
         wheel = parent_fitness - min(parent_fitness.min(), 0.0)
         children = offspring(parents, wheel, self.rng.random((n_children, 5)), c.crossover)
         mutate_rest(children, self.rng, c.mutation, -1, c.n_input_mfs, c.n_output_mfs)
-        if c.credit == "zcs":
+        if c.credit in ("zcs", "niche"):
             self.cover(children, result)
         kept = self.strength[order]
         self.strength = np.concatenate([kept, np.full(n_children, kept.mean())])
