@@ -4,9 +4,11 @@ Every variant of ``mich1.credit`` (and any parameter settings given) runs on see
 process, for at most G generations on each maze; Pitt1 runs on the same seeds as the baseline.
 Prints one table row per (maze, algorithm/variant): adequate runs out of N, and the median
 and quartiles of trials to the first adequate trial (a run that never got there counts as
-never, so the median is "never" once half the runs fail).
+never, so the median is "never" once half the runs fail). Pitt1 runs at most 50 generations
+(``--pitt1-generations``).
 
     python benchmarks/mich1_credit.py                      # all variants, 20 seeds, 50 generations
+    python benchmarks/mich1_credit.py --mazes warehouse/open warehouse/closed --generations 200
     python benchmarks/mich1_credit.py --variants zcs paper --mazes corridor --seeds 5
     python benchmarks/mich1_credit.py --variants "zcs rate=0.3 covering=20"
 """
@@ -67,9 +69,10 @@ def parse_variant(text: str) -> tuple[Mich1Config | None, dict]:
 
 
 def quartiles(trials: list[int | None]) -> str:
-    """Median [25 %, 75 %] of trials to adequate, a failed run counting as never."""
+    """Median [25 %, 75 %] of trials to adequate, a failed run counting as never (as animat report)."""
     values = np.array([np.inf if t is None else t for t in trials])
-    q1, q2, q3 = np.percentile(values, [25, 50, 75], method="lower")
+    with np.errstate(invalid="ignore"):
+        q1, q2, q3 = np.nan_to_num(np.percentile(values, [25, 50, 75]), nan=np.inf, posinf=np.inf)
     show = lambda v: "never" if np.isinf(v) else f"{v:.0f}"  # noqa: E731
     return f"{show(q2)} [{show(q1)}, {show(q3)}]"
 
@@ -80,7 +83,8 @@ def main() -> None:
                         help="pitt1 and/or Mich1 credit names with optional key=value settings")  # fmt: skip
     parser.add_argument("--mazes", nargs="+", default=list(MAZES), help="maze or maze/start")
     parser.add_argument("--seeds", type=int, default=20, help="seeds 1..N")
-    parser.add_argument("--generations", type=int, default=50, help="generation limit per run")
+    parser.add_argument("--generations", type=int, default=50, help="generation limit of a Mich1 run")
+    parser.add_argument("--pitt1-generations", type=int, default=50, help="generation limit of a Pitt1 run")
     args = parser.parse_args()
     print("| maze | algorithm, credit | adequate runs | trials to adequate, median [quartiles] | s |")
     print("|---|---|---|---|---|")
@@ -93,7 +97,8 @@ def main() -> None:
             trials = []
             for seed in range(1, args.seeds + 1):
                 engine = Pitt1(seed=seed) if config is None else Mich1(config, seed=seed)
-                trials.append(first_adequate(engine, maze, start or None, seed, args.generations, trial))
+                limit = args.pitt1_generations if config is None else args.generations
+                trials.append(first_adequate(engine, maze, start or None, seed, limit, trial))
             reached = sum(t is not None for t in trials)
             print(
                 f"| {maze_start} | {text} | {reached}/{args.seeds} | {quartiles(trials)} | "
