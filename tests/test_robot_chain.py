@@ -173,6 +173,7 @@ def test_sigstop_on_robot_sim_stops_the_robot_within_stale_and_fails_the_trial(
     assert (
         f"range data /{robot}/scan is stale" in outcome[0] or f"odometry /{robot}/odom is stale" in outcome[0]
     )
+    time.sleep(1.0)  # the reply and the Twist travel apart: let the Twist arrive too
     twists = [(t, ros_cdr.Twist.deserialize(data)) for t, data, _ in cmds.samples]
     moving = [t for t, tw in twists if tw.linear.x > 0]
     zero = [t for t, tw in twists if tw.linear.x == 0 and tw.angular.z == 0 and t > moving[-1]]
@@ -270,6 +271,7 @@ def test_malformed_cdr_fails_the_trial_naming_the_topic_and_stops_the_robot(
         f"robot {robot}: topic /{robot}/scan: 11 bytes are not a sensor_msgs/msg/LaserScan in CDR "
         "(SerdeError)"
     )
+    time.sleep(0.5)  # the Twist may arrive after the reply
     last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
     assert (last.linear.x, last.angular.z) == (0, 0)
 
@@ -289,6 +291,7 @@ def test_robot_stop_stops_the_robot_and_its_trial(router, namespace, robot, sess
     while not outcome and time.monotonic() < deadline:
         time.sleep(0.01)
     assert outcome == [f"robot {robot}: stopped by the operator"]
+    time.sleep(0.5)  # the Twist may arrive after the reply
     last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
     assert (last.linear.x, last.angular.z) == (0, 0)
     # the next trial waits for the operator, whatever --reset says
@@ -346,6 +349,7 @@ def test_sigterm_mid_trial_stops_the_robot_and_hands_the_request_back(
         time.sleep(0.01)
     worker.send_signal(signal.SIGTERM)
     assert worker.wait(timeout=20) == 0
+    time.sleep(0.5)  # the Twist may arrive after the reply
     last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
     assert (last.linear.x, last.angular.z) == (0, 0)
     while not replies and time.monotonic() < deadline:

@@ -232,6 +232,7 @@ class RobotBackend:
                 self._reset(req)
                 outcomes.append(self._trial(req, i))
             except (TrialFailed, MessageError, ServiceError) as exc:
+                self.halt()  # before anything else
                 self.say(f"robot {self.setup.robot}: trial failed: {exc}")
                 outcomes.append(f"robot {self.setup.robot}: {exc}")
             finally:
