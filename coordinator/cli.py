@@ -27,6 +27,16 @@ from worker.robot.cli import add_parsers as add_robot_parsers
 from worker.serve import MAX_QUEUED, MAX_SECONDS
 from worker.sim.backend import MAX_WORK
 
+DEFAULT_MAZE = "corridor"
+"""The maze of ``evolve``, ``trial`` and ``replay`` when none is given (config.RunSettings.maze)."""
+
+DEFAULT_CAPACITY = 16
+"""A worker's default batch bound: the coordinator sends at most this many candidates a request.
+Batches of ~10 already amortize a query's round trip (benchmarks/distributed.py); more gains nothing."""
+
+
+RUN_DIR_HELP = "the directory of a running animat evolve: its network, namespace and run (no zenoh flags)"
+
 
 def _version() -> str:
     try:
@@ -173,14 +183,14 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_evaluator(args: argparse.Namespace, spec, stop, say, evaluate_on: str = "sim"):
+def _make_evaluator(args: argparse.Namespace, spec, stop, say, evaluate_on: str = "sim", reachable=None):
     if args.in_process:
         from coordinator.evaluation.evaluate import InProcessEvaluator
 
         return InProcessEvaluator(spec)
     from coordinator.evaluation.launch import start_zenoh_evaluator
 
-    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say, evaluate_on)
+    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say, evaluate_on, reachable)
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -206,8 +216,13 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     network = zenoh_config.uses_network(args)
     if args.resume:
         run_dir = RunDirectory(args.resume)
+        _refuse_new_run_flags(args, run_config.from_dict(run_dir.config()))
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
         routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
+        done = _finished(config, engine, totals)
+        if done:
+            print(f"{run_dir.path}: {done}; nothing to resume", file=sys.stderr)
+            return 0
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -226,13 +241,16 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             config = run_config.with_credit(config, args.credit)
         s = config.run
         routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
-        out = (
-            args.out or f"runs/{s.algorithm}-{config.maze.name}-seed{s.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+        start = s.start or config.maze.default_start
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = RunDirectory(
+            args.out or f"runs/{s.algorithm}-{config.maze.name}-{start}-seed{s.seed}-{stamp}"
         )
-        run_dir = RunDirectory(out)
-        config, engine, totals = open_run(run_dir, config)
+        run_dir.check_unused(probe=True)  # before any session or worker: refused at once
+        engine = totals = None
     s = config.run
     start = s.start or config.maze.default_start
+    first_generation = engine.generation if engine is not None else 0
     stop = StopFlag()
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -240,12 +258,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     evaluator = publisher = validator = None
+    endpoints: list[str] = []
     try:
-        with GenerationProgress(s.generations, engine.generation, args.quiet, args.json) as progress:
-            progress.say(
-                f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
-                f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
-            )
+        with GenerationProgress(s.generations, first_generation, args.quiet, args.json) as progress:
 
             def on_generation(record: dict) -> None:
                 progress(record)
@@ -255,7 +270,16 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     validator.after_generation(record["generation"])
 
             try:
-                evaluator = _make_evaluator(args, trial_spec(config), stop, progress.say, s.evaluate_on)
+                # the session first: a network that cannot be reached leaves no run directory behind
+                evaluator = _make_evaluator(
+                    args, trial_spec(config), stop, progress.say, s.evaluate_on, endpoints.extend
+                )
+                if engine is None:
+                    config, engine, totals = open_run(run_dir, config)
+                progress.say(
+                    f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
+                    f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
+                )
                 if hasattr(evaluator, "session"):
                     from coordinator.evaluation.dispatch import RunPublisher
 
@@ -267,6 +291,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     }
                     run_id = run_id_for(run_dir.path.name)
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
+                    run_dir.write_endpoint({"connect": endpoints, "namespace": args.namespace, "run": run_id})
                     if s.validate_on is not None:
                         from coordinator.evaluation.validate import start_validator
 
@@ -301,19 +326,24 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if validator is not None:
             validator.close(0.0)
         if publisher is not None:
+            run_dir.clear_endpoint()
             publisher.close()
         if evaluator is not None:
             evaluator.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if outcome is None or outcome.reason == "stopped":
+        code = 128 + (stop.signal or signal.SIGINT)
+        if engine is None:
+            print("animat: stopped before the run started; nothing was written", file=sys.stderr)
+            return code
         done = engine.generation
         print(
             f"animat: stopped after {done} generation{'s' * (done != 1)}; "
             f"resume with: animat evolve --resume {run_dir.path}",
             file=sys.stderr,
         )
-        return 128 + (stop.signal or signal.SIGINT)
+        return code
     why = {"generations": "generation limit", "adequate": "adequate rule set", "target": "target fitness"}
     first = totals["first_adequate"]
     adequate = (
@@ -329,6 +359,47 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         file=sys.stderr if args.json else sys.stdout,
     )
     return 0
+
+
+def _refuse_new_run_flags(args: argparse.Namespace, config) -> None:
+    """With --resume, a flag that would define another run fails in one line (unless it repeats the
+    run's own setting); --generations may extend the run."""
+    saved = config.run
+    for flag, given, kept in (
+        ("--algorithm", args.algorithm, saved.algorithm),
+        ("--maze", args.maze, saved.maze),
+        ("--start", args.start, saved.start or config.maze.default_start),
+        ("--seed", args.seed, saved.seed),
+        ("--until-adequate", args.until_adequate or None, saved.until_adequate),
+        ("--target-fitness", args.target_fitness, saved.target_fitness),
+        ("--evaluate-on", args.evaluate_on, saved.evaluate_on),
+        ("--validate-on", args.validate_on, saved.validate_on),
+        ("--validate-every", args.validate_every, saved.validate_every),
+        ("--credit", args.credit, getattr(config.engine, "credit", None)),
+        ("--config", args.config, None),
+        ("--out", args.out, None),
+    ):
+        if given is not None and given != kept:
+            keeps = f" ({kept})" if kept is not None else ""
+            raise ValueError(
+                f"{flag} cannot change a resumed run: {args.resume} keeps its own settings{keeps}; "
+                "drop the flag, or start a new run"
+            )
+
+
+def _finished(config, engine, totals: dict) -> str | None:
+    """Why a run has nothing left to do, or None."""
+    s = config.run
+    if engine.generation >= s.generations:
+        return (
+            f"finished: {engine.generation} generations done, the limit is {s.generations} "
+            "(a larger --generations goes on)"
+        )
+    if s.until_adequate and totals["first_adequate"] is not None:
+        return f"stopped at its first adequate rule set (generation {totals['first_adequate']})"
+    if s.target_fitness is not None and totals["best_fitness"] >= s.target_fitness:
+        return f"reached its target fitness {s.target_fitness:g} m"
+    return None
 
 
 def _check_flags(
@@ -360,10 +431,25 @@ def _network_session(args: argparse.Namespace, what: str):
     return zenoh_config.open_session(zenoh_config.config_or_local_router(args), wait=5, what=what)
 
 
+def _from_run_directory(args: argparse.Namespace) -> None:
+    """``monitor/workers RUN_DIR``: the network, namespace and run id a running run records there."""
+    if args.run_dir is None:
+        return
+    from coordinator.runs.rundir import RunDirectory
+
+    if zenoh_config.uses_network(args):
+        raise ValueError(f"{args.run_dir}: a run directory names its own network: drop the zenoh flags")
+    doc = RunDirectory(args.run_dir).endpoint()
+    args.connect, args.namespace = list(doc["connect"]), doc["namespace"]
+    if getattr(args, "run", None) is None:
+        args.run = doc["run"]
+
+
 def cmd_monitor(args: argparse.Namespace) -> int:
     from coordinator.results.monitor import monitor
 
     _check_flags(args, positive=("give_up",))
+    _from_run_directory(args)
     with _network_session(args, "monitor") as session:
         return monitor(session, args.namespace, args.run, args.give_up)
 
@@ -373,6 +459,7 @@ def cmd_workers(args: argparse.Namespace) -> int:
 
     from coordinator.evaluation.launch import list_workers
 
+    _from_run_directory(args)
     with _network_session(args, "workers") as session:
         workers = list_workers(session, args.namespace)
     if args.json:
@@ -400,15 +487,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rule_set", nargs="?", help="rule set JSON file")
     p.add_argument("--random", action="store_true", help="use a random rule set (from --seed)")
     p.add_argument("--rules", type=int, default=50, help="rules in a random rule set (default 50)")
-    p.add_argument("--maze", default="warehouse", help="built-in maze name or maze JSON file")
+    p.add_argument(
+        "--maze", default=DEFAULT_MAZE, help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})"
+    )
     p.add_argument("--start", help="named start (default: the maze's first)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random rule set and sensor noise")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the random rule set and sensor noise (default 0)"
+    )
     p.add_argument("-o", "--output", help="also draw the trajectory to this image file")
     p.set_defaults(func=cmd_trial)
 
     p = sub.add_parser("evolve", help="evolve a rule base with Pitt1 or Mich1")
     p.add_argument("--algorithm", choices=("pitt1", "mich1"), help="learning architecture (default pitt1)")
-    p.add_argument("--maze", help="built-in maze name or maze JSON file (default corridor)")
+    p.add_argument("--maze", help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})")
     p.add_argument("--start", help="named start (default: the maze's first)")
     p.add_argument("--generations", type=int, help="generation limit (default 50 for pitt1, 200 for mich1)")
     p.add_argument("--seed", type=int, help="the run's seed (default 0)")
@@ -426,15 +517,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print each generation's record as JSON on stdout")
     add_pool_arguments(p)
     routing.add_validation_arguments(p)
-    p.set_defaults(func=cmd_evolve)
+    p.set_defaults(func=cmd_evolve, own_signals=True)
 
     experiment_cli.add_parser(sub)
 
     p = sub.add_parser("worker", help="serve trial evaluations over zenoh")
     p.add_argument("--id", help="worker id, unique in the namespace (default HOST-PID)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
-    p.add_argument("--capacity", type=int, default=16, help="most candidates per request (default 16)")
+    p.add_argument(
+        "--capacity",
+        type=int,
+        default=DEFAULT_CAPACITY,
+        help=f"most candidates in one request (default {DEFAULT_CAPACITY}); a worker runs its trials one "
+        "at a time on one core, so start one worker per core",
+    )
     p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true", help="no lines on waiting, joining and leaving")
     p.add_argument(
         "--max-request-bytes",
         type=int,
@@ -461,13 +559,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"abandon a request still running S s after it arrived (default {MAX_SECONDS:g})",
     )
     zenoh_config.add_arguments(p)
-    p.set_defaults(func=cmd_worker)
+    p.set_defaults(func=cmd_worker, own_signals=True)
 
     p = sub.add_parser("router", help="run a zenoh router for runs that span hosts")
-    zenoh_config.add_arguments(p)
+    zenoh_config.add_arguments(p, mode=False, listen_default=zenoh_config.LOCAL_ROUTER)
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("monitor", help="follow live runs over zenoh: generations and workers")
+    p.add_argument("run_dir", nargs="?", metavar="RUN_DIR", help=RUN_DIR_HELP)
     p.add_argument("--run", help="the run id (its directory name) to follow; exits when it ends")
     p.add_argument(
         "--give-up",
@@ -481,6 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("workers", help="list the workers alive now")
+    p.add_argument("run_dir", nargs="?", metavar="RUN_DIR", help=RUN_DIR_HELP)
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
     p.add_argument("--json", action="store_true", help="one JSON object per worker")
     zenoh_config.add_arguments(p)
@@ -488,9 +588,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("replay", help="run a saved rule set on any maze and start, and draw it")
     p.add_argument("rule_set", help="rule set JSON file (e.g. a run's best.json)")
-    p.add_argument("--maze", default="warehouse", help="built-in maze name or maze JSON file")
+    p.add_argument(
+        "--maze", default=DEFAULT_MAZE, help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})"
+    )
     p.add_argument("--start", help="named start (default: the maze's first)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("-o", "--output", default="replay.png", help="image file (default replay.png)")
     p.set_defaults(func=cmd_trial, random=False, rules=50)
 
@@ -517,7 +619,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="write a rule set as fuzzylite FLL or IEC 61131-7 FCL")
     p.add_argument("source", help="run directory or rule set JSON file")
     p.add_argument("--generation", default="best", help="for a run: 'best' (default) or a generation")
-    p.add_argument("--format", choices=("fll", "fcl"), required=True)
+    p.add_argument(
+        "--format",
+        choices=("fll", "fcl"),
+        required=True,
+        help="fll: fuzzylite's FLL (carries the cut-off); fcl: IEC 61131-7 FCL (the cut-off as a comment)",
+    )
     p.add_argument("-o", "--output", required=True, help="output file")
     p.set_defaults(func=cmd_export)
 
@@ -529,12 +636,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_maze_show)
 
     add_robot_parsers(sub)
+    _describe(parser)
     return parser
 
 
+def _describe(parser: argparse.ArgumentParser) -> None:
+    """Give every sub-command's own help page its one-line summary as its description."""
+    for action in parser._actions:  # argparse keeps the sub-command summaries only on the parent
+        if isinstance(action, argparse._SubParsersAction):
+            for summary in action._choices_actions:
+                child = action.choices[summary.dest]
+                child.description = child.description or summary.help
+                _describe(child)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
+        if not getattr(args, "own_signals", False):  # else the command installs its handlers itself
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         if getattr(args, "namespace", None) is not None:
             check_namespace(args.namespace)
         return args.func(args)
@@ -549,4 +669,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from coordinator import exit_on_interrupt
+
+    signal.signal(signal.SIGINT, exit_on_interrupt)
     sys.exit(main())

@@ -18,9 +18,17 @@ LEASE_MS = 2000
 """Session lease: a frozen or cut-off peer is declared gone after about this long."""
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_arguments(
+    parser: argparse.ArgumentParser, mode: bool = True, listen_default: str | None = None
+) -> None:
+    """The zenoh flags; ``mode=False`` for a command whose mode is fixed (the router)."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", choices=("peer", "client", "router"), help="session mode (default: see docs)")
+    if mode:
+        g.add_argument(
+            "--mode",
+            choices=("peer", "client", "router"),
+            help="session mode (default: client when only --connect is given, else peer)",
+        )
     g.add_argument(
         "-e",
         "--connect",
@@ -35,7 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help=f"endpoint to listen on (repeatable; default {listen_default})"
+        if listen_default
+        else "endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
     )
     g.add_argument("-c", "--zenoh-config", metavar="FILE", help="zenoh JSON5 config file; flags apply on top")
     g.add_argument("--scout", action="store_true", help="enable multicast scouting (peer-to-peer on a LAN)")
@@ -54,7 +64,7 @@ LOCAL_ROUTER = "tcp/127.0.0.1:7447"
 
 def uses_network(args: argparse.Namespace) -> bool:
     """Whether the user pointed this process at a zenoh network (else: the embedded default)."""
-    return bool(args.connect or args.listen or args.zenoh_config or args.scout or args.mode)
+    return bool(args.connect or args.listen or args.zenoh_config or args.scout or getattr(args, "mode", None))
 
 
 def config_or_local_router(args: argparse.Namespace) -> zenoh.Config:
@@ -118,23 +128,58 @@ def _insert_endpoints(config: zenoh.Config, flag: str, endpoints: list[str]) -> 
 
 
 def config_from_args(args: argparse.Namespace, mode: str | None = None) -> zenoh.Config:
-    return build_config(args.mode or mode, args.connect, args.listen, args.zenoh_config, args.scout, args.cfg)
+    mode = getattr(args, "mode", None) or mode
+    return build_config(mode, args.connect, args.listen, args.zenoh_config, args.scout, args.cfg)
+
+
+def reachable_at(config: zenoh.Config) -> list[str]:
+    """Endpoints another process on this host connects to for the network ``config`` joins:
+    its connect endpoints, else its listen endpoints (a wildcard address as loopback)."""
+    endpoints = json.loads(config.get_json("connect/endpoints")) or json.loads(
+        config.get_json("listen/endpoints")
+    )
+    if isinstance(endpoints, dict):  # per-mode endpoints in a zenoh config file
+        endpoints = [e for v in endpoints.values() for e in v]
+    return [e.replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:") for e in endpoints]
 
 
 class Stopped(Exception):
     """Asked to stop (a signal) while waiting for the router."""
 
 
+def waited(seconds: float) -> str:
+    """A wait in a person's units: 40 s, 3 min, 2 h."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 7200 else f"{seconds / 3600:.0f} h"
+
+
+def init_log() -> None:
+    """zenoh's own log (to stdout, in colour) stays off, so our output is ours; ``RUST_LOG`` turns it on."""
+    zenoh.init_log_from_env_or("off")
+
+
 def open_session(
-    config: zenoh.Config, wait: float | None = None, what: str = "zenoh", stop=lambda: False
+    config: zenoh.Config,
+    wait: float | None = None,
+    what: str = "zenoh",
+    stop=lambda: False,
+    longer: str | None = None,
 ) -> zenoh.Session:
     """Open a session, retrying while the router is not up (for ``wait`` s; None: forever).
 
-    Raises Stopped as soon as ``stop()`` is true while waiting.
+    Waiting forever (or over 10 s), it says so on stderr after 2 s, then less and less often
+    (pauses of 10 s, 20 s, 40 s, ... at most 10 min), with how long it has waited. Raises Stopped
+    as soon as ``stop()`` is true while waiting; a ValueError in one line when ``wait`` runs out
+    (``longer``: how to wait longer).
     """
-    zenoh.init_log_from_env_or("error")
-    deadline = None if wait is None else time.monotonic() + wait
-    delay, last_said = 0.1, 0.0
+    init_log()
+    endpoints = (
+        ", ".join(json.loads(config.get_json("connect/endpoints")) or []) or "the configured endpoints"
+    )
+    started = time.monotonic()
+    deadline = None if wait is None else started + wait
+    delay, say_at, pause = 0.1, started + 2.0, 10.0
     while True:
         try:
             return zenoh.open(config)
@@ -142,10 +187,24 @@ def open_session(
             if stop():
                 raise Stopped() from None
             now = time.monotonic()
+            unreachable = "Unable to connect" in str(exc)
             if deadline is not None and now >= deadline:
-                raise ValueError(f"{what}: cannot open a zenoh session ({exc})") from None
-            if now - last_said > 10:
-                print(f"animat: {what}: waiting for the zenoh router ({exc})", file=sys.stderr)
-                last_said = now
+                if unreachable:
+                    hint = (
+                        f" (tried for {waited(wait)}; {longer})" if longer else f" (tried for {waited(wait)})"
+                    )
+                    raise ValueError(
+                        f"{what}: nothing answers at {endpoints}: is a zenoh router there?{hint}"
+                    ) from None
+                reason = str(exc).split("  at ")[0].strip().rstrip(".!")  # without zenoh's source path
+                raise ValueError(f"{what}: cannot open a zenoh session: {reason}") from None
+            if now >= say_at and (wait is None or wait > 10):
+                print(
+                    f"animat: {what}: waiting for a zenoh router at {endpoints} "
+                    f"({waited(now - started)} so far)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                say_at, pause = now + pause, min(2 * pause, 600.0)
             time.sleep(delay)
             delay = min(delay * 2, 2.0)

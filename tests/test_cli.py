@@ -72,3 +72,32 @@ def test_bad_rule_set_file_names_the_file_and_rule(tmp_path, content, message):
         proc = animat(command, path, "--maze", "corridor", "-o", tmp_path / "x.png", check=False)
         assert proc.returncode == 2 and proc.stderr.startswith(f"animat: error: {path}: {message}")
         assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_every_command_help_page_has_its_summary_and_defaults():
+    from coordinator.cli import DEFAULT_MAZE, build_parser
+    from coordinator.runs.config import RunSettings
+
+    parser = build_parser()
+    commands = {name: p for a in parser._actions if a.dest == "command" for name, p in a.choices.items()}
+    assert {"evolve", "trial", "worker", "router", "monitor", "workers", "export"} <= set(commands)
+    for name, page in commands.items():
+        assert page.description, f"animat {name} --help has no description"
+    assert RunSettings().maze == DEFAULT_MAZE  # trial, replay and evolve: one default maze
+    assert commands["trial"].parse_args([]).maze == commands["replay"].parse_args(["x"]).maze == DEFAULT_MAZE
+    pages = {name: " ".join(page.format_help().split()) for name, page in commands.items()}
+    assert "see docs" not in pages["evolve"] and "client when only --connect is given" in pages["evolve"]
+    assert "(repeatable; default tcp/127.0.0.1:7447)" in pages["router"] and "--mode" not in pages["router"]
+    assert "fll: fuzzylite's FLL" in pages["export"]
+    assert "(default 16); a worker runs its trials one at a time on one core" in pages["worker"]
+
+
+def test_ctrl_c_while_the_command_line_is_parsed_exits_130(monkeypatch):
+    import coordinator
+    import coordinator.cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(coordinator.cli, "build_parser", interrupted)
+    assert coordinator.main() == 130 and coordinator.cli.main([]) == 130

@@ -325,6 +325,7 @@ def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
     args = ["--algorithm", "pitt1", "--maze", "corridor", "--generations", "3"]
     proc = animat("evolve", *args, "--workers", "2", "--out", tmp_path / "embedded")
     assert "started 2 local worker processes on tcp/127.0.0.1:" in proc.stderr
+    assert "joined" not in proc.stderr  # local workers keep quiet: the coordinator speaks for them
     assert fitness_columns(tmp_path / "embedded") == in_process(tmp_path, args, "local")
 
 

@@ -141,14 +141,23 @@ def test_stopped_run_resumes_identically(tmp_path, sig, code):
     assert fitness_columns(tmp_path / "cut") == fitness_columns(tmp_path / "whole")
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.15, 0.3])
+@pytest.mark.parametrize("delay", [0.0, 0.1, 0.25])
 def test_ctrl_c_while_the_command_loads_exits_quietly(tmp_path, delay):
+    """Ctrl-C from the moment animat's own imports run (numpy is being mapped) until the run starts.
+
+    Before that, Python itself is starting (site): its KeyboardInterrupt there is not animat's to
+    catch, so the signal waits for numpy to appear in the process's memory map, then ``delay``.
+    """
     script = Path(sys.executable).with_name("animat")  # the console script, as a user runs it
     proc = subprocess.Popen(
         [script, "evolve", "--in-process", "--generations", "300", "--out", tmp_path / "r", "--quiet"],
         stderr=subprocess.PIPE,
         text=True,
     )
+    maps, deadline = Path(f"/proc/{proc.pid}/maps"), time.monotonic() + 60
+    while "numpy" not in maps.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.001)
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -330,13 +339,22 @@ def test_missing_config_and_existing_run_directory(tmp_path):
     assert proc.returncode == 2 and "already holds a run" in proc.stderr
 
 
-def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
+def test_an_unreachable_network_fails_in_one_line_within_seconds_and_leaves_no_directory(tmp_path):
     unreachable = f"tcp/127.0.0.1:{free_loopback_port()}"
-    proc = animat(
-        "evolve", "--connect", unreachable, "--wait-router", 0.5, "--out", tmp_path / "r", check=False
-    )
-    assert proc.returncode == 2 and "cannot open a zenoh session" in proc.stderr
-    (tmp_path / "r" / "generations" / "0042.json").write_text("{}")  # as a killed first attempt might leave
+    started = time.monotonic()
+    proc = animat("evolve", "--connect", unreachable, "--out", tmp_path / "r", check=False)
+    assert time.monotonic() - started < 15  # the default --wait-router is 5 s
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        f"animat: error: coordinator: nothing answers at {unreachable}: is a zenoh router there? "
+        "(tried for 5 s; --wait-router S waits longer)"
+    ]
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
+    (tmp_path / "r" / "generations").mkdir(parents=True)
+    (tmp_path / "r" / "config.json").write_text("{}")  # as a first attempt killed before generation 0
+    (tmp_path / "r" / "generations" / "0042.json").write_text("{}")  # might leave
     animat("evolve", "--generations", 2, "--out", tmp_path / "r", "--in-process", "--quiet")
     assert [c[0] for c in fitness_columns(tmp_path / "r")] == [0, 1]
     assert sorted(p.name for p in (tmp_path / "r" / "generations").iterdir()) == [
@@ -408,3 +426,26 @@ def test_credit_flag_picks_the_mich1_credit(tmp_path):
     assert json.loads((tmp_path / "d" / "config.json").read_text())["mich1"]["credit"] == "zcs"
     proc = animat("evolve", "--credit", "paper", "--out", tmp_path / "x", "--in-process", check=False)
     assert proc.returncode == 2 and "--credit applies to mich1 only" in proc.stderr
+
+
+def test_resume_refuses_flags_that_define_another_run_and_a_finished_run_starts_nothing(tmp_path):
+    run = tmp_path / "a-run-directory-with-a-name-long-enough-to-pass-the-eighty-columns-of-a-pipe"
+    proc = animat("evolve", "--maze", "warehouse", "--generations", 2, "--out", run, "--in-process")
+    assert f"run directory {run}\n" in proc.stderr  # piped: one line, not wrapped at 80 columns
+    for flags, message in [
+        (["--maze", "corridor"], "--maze cannot change a resumed run"),
+        (["--seed", "3"], "--seed cannot change a resumed run"),
+        (["--algorithm", "mich1"], "--algorithm cannot change a resumed run"),
+        (["--out", tmp_path / "elsewhere"], "--out cannot change a resumed run"),
+    ]:
+        proc = animat("evolve", "--resume", run, *flags, "--in-process", check=False)
+        assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    # the run's own settings repeated are fine; without --in-process: no worker is started for nothing
+    proc = animat("evolve", "--resume", run, "--maze", "warehouse", "--start", "open", "--seed", 0)
+    assert proc.stderr.strip().splitlines() == [
+        f"{run}: finished: 2 generations done, the limit is 2 (a larger --generations goes on); "
+        "nothing to resume"
+    ]
+    animat("evolve", "--resume", run, "--generations", 3, "--in-process", "--quiet")
+    assert [c[0] for c in fitness_columns(run)] == [0, 1, 2]

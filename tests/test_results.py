@@ -4,7 +4,6 @@ import math
 import signal
 import time
 
-import fuzzylite as fl
 import matplotlib.image
 import numpy as np
 import pytest
@@ -110,7 +109,9 @@ def test_replay_a_saved_rule_set_elsewhere(tmp_path, run):
 def test_fll_round_trip_through_pyfuzzylite(tmp_path, run):
     """fuzzylite's Centroid integrates by the midpoint rule (resolution 10000 in our FLL); animat's
     centroid is exact. The residual is that quadrature error, about 2e-5 rad: tolerance 1e-4 rad.
-    The cut-off τ maps to fuzzylite's Threshold activation, so sub-τ rules agree too."""
+    The cut-off τ maps to fuzzylite's Threshold activation, so sub-τ rules agree too.
+    pyfuzzylite has an environment of its own (the `fll` extra pins numpy < 2): .ci/run runs it there."""
+    fl = pytest.importorskip("fuzzylite")
     rng = np.random.default_rng(8)
     checked = steering = 0
     rule_sets = [random_rule_set(rng, int(rng.integers(1, 60))) for _ in range(8)]

@@ -7,7 +7,9 @@ import gc
 import os
 import signal
 import socket
+import sys
 import threading
+import time
 
 from shared import zenoh_config
 from shared.protocol import PROTOCOL_VERSION, WorkerInfo, check_name
@@ -33,18 +35,34 @@ def run_worker(args: argparse.Namespace) -> int:
         session = zenoh_config.open_session(config, wait=None, what=f"worker {worker_id}", stop=stop.is_set)
     except zenoh_config.Stopped:
         return 0
+    worker = Worker(
+        session,
+        info,
+        backend,
+        args.namespace,
+        args.max_request_bytes,
+        max_queued=args.max_queued,
+        max_seconds=args.max_seconds,
+    )
+    ready = threading.Event()
+    if not args.quiet:
+        where = ", ".join(zenoh_config.reachable_at(config))
+        joined = f"animat: worker {worker_id} joined {where} (namespace {args.namespace})"
+        threading.Thread(target=lambda: ready.wait() and _say(joined), daemon=True).start()
     with session:
-        Worker(
-            session,
-            info,
-            backend,
-            args.namespace,
-            args.max_request_bytes,
-            max_queued=args.max_queued,
-            max_seconds=args.max_seconds,
-        ).serve(stop)
+        worker.serve(stop, ready)
+    if not args.quiet:
+        stats = worker.stats
+        _say(
+            f"animat: worker {worker_id} left after {zenoh_config.waited(time.time() - stats['started'])} "
+            f"({stats['evaluations']} evaluations served, {stats['errors']} errors)"
+        )
     gc.freeze()  # the interpreter's last collections over numba's objects would take ~1 s
     return 0
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _stop_when_orphaned(parent: int, stop: threading.Event) -> None:

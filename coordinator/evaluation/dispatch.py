@@ -30,6 +30,7 @@ import numpy as np
 import zenoh
 
 from coordinator.evaluation.evaluate import Interrupted, TrialSpec
+from shared import zenoh_config
 from shared.protocol import (
     PROTOCOL_VERSION,
     ProtocolError,
@@ -109,8 +110,9 @@ class ZenohEvaluator:
         self.kinds = kinds
         self.timeouts = timeouts or {}
         of_kind = "" if kinds is None else " or ".join(sorted(kinds)) + " "
-        pattern = alive_pattern(namespace)
-        self.waiting = waiting or f"no {of_kind}workers alive on {pattern}: waiting for one to join"
+        self.waiting = (
+            waiting or f"no {of_kind}worker in namespace {namespace!r} yet: waiting for one to join"
+        )
         self.workers: dict[str, _Worker] = {}
         self.served_by: list[str] = []
         self._events: queue.Queue = queue.Queue()
@@ -263,7 +265,8 @@ class ZenohEvaluator:
         now = time.monotonic()
         if now - since >= 2.0 and now - self._said_waiting >= 30.0:
             self._said_waiting = now
-            self.say(self.waiting)
+            bound = "" if self.wait_workers is not None else "; --wait-workers S stops waiting after S s"
+            self.say(f"{self.waiting} ({zenoh_config.waited(now - since)} so far{bound})")
         waited = now - since
         if self.wait_workers is not None and waited > self.wait_workers:
             raise EvaluationError(f"no worker joined within {self.wait_workers:g} s")

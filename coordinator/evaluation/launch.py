@@ -53,6 +53,7 @@ def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subproces
                 "--id",
                 f"local-{os.getpid()}-{i}",
                 "--exit-with-parent",
+                "--quiet",
             ],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
@@ -90,9 +91,9 @@ def add_pool_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--wait-router",
         type=float,
-        default=30.0,
+        default=5.0,
         metavar="S",
-        help="retry opening the zenoh session for S seconds (default 30)",
+        help="with zenoh flags: retry reaching the network for S seconds (default 5)",
     )
     p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
     p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
@@ -118,7 +119,15 @@ class WorkerPool:
         else:
             endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
             config = zenoh_config.build_config("peer", listen=[endpoint])
-        self.session = zenoh_config.open_session(config, wait=args.wait_router, what="coordinator", stop=stop)
+        self.session = zenoh_config.open_session(
+            config,
+            wait=args.wait_router,
+            what="coordinator",
+            stop=stop,
+            longer="--wait-router S waits longer",
+        )
+        self.reachable = zenoh_config.reachable_at(config)
+        """Where another process on this host joins the pool's network (``animat monitor RUN``)."""
         if not zenoh_config.uses_network(args):
             n = args.workers or os.cpu_count() or 1
             self.processes = start_local_workers(n, endpoint, args.namespace)
@@ -160,13 +169,22 @@ class WorkerPool:
 
 
 def start_zenoh_evaluator(
-    args: argparse.Namespace, spec: TrialSpec, stop, say, evaluate_on: str = "sim"
+    args: argparse.Namespace,
+    spec: TrialSpec,
+    stop,
+    say,
+    evaluate_on: str = "sim",
+    reachable=None,
 ) -> ZenohEvaluator:
     """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network.
 
     It sends work only to workers of the kind ``evaluate_on`` (sim, robot, or any).
+    ``reachable``, if given, is called with :func:`shared.zenoh_config.reachable_at` once the
+    session is open.
     """
     pool = WorkerPool(args, stop, say)
+    if reachable is not None:
+        reachable(pool.reachable)
     return pool.evaluator(spec, evaluate_on, on_close=pool.close)
 
 

@@ -64,7 +64,8 @@ def _table(records: list[dict], workers: list[dict], status: dict) -> Group:
             str(w.get("busy", "?")),
             worker_activity(w),
         )
-    states = ", ".join(f"{k}: {v.get('state')}" for k, v in status.items()) or "no run seen yet"
+    seen = sorted({r["run"] for r in records} | set(status))  # a run known by its records alone runs
+    states = ", ".join(f"{k}: {status.get(k, {}).get('state', 'running')}" for k in seen) or "no run seen yet"
     return Group(runs, pool, states)
 
 

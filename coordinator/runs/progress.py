@@ -13,7 +13,7 @@ class GenerationProgress:
 
     def __init__(self, total: int, done: int, quiet: bool = False, as_json: bool = False) -> None:
         self.as_json = as_json
-        self.console = Console(stderr=True, quiet=quiet)
+        self.console = Console(stderr=True, quiet=quiet, soft_wrap=True)  # piped: whole lines, no wrap at 80
         self.bar = Progress(
             TextColumn("[bold]gen {task.completed:>4.0f}/{task.total:.0f}"),
             BarColumn(),
@@ -23,6 +23,7 @@ class GenerationProgress:
             TimeRemainingColumn(),
             console=self.console,
             transient=True,
+            disable=not self.console.is_terminal,  # piped: only the lines, no bar
         )
         self.task = self.bar.add_task("", total=total, completed=done)
 

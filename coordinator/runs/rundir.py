@@ -12,6 +12,8 @@ Layout::
     validation.jsonl     with [run] validate_on: one JSON record per validation on a robot
                          (coordinator/evaluation/validate.py); kept on resume
     .lock                locked (lockf) by the process running the run, so no two run it at once
+    endpoint.json        while a run on zenoh runs: where its network is reached (``connect``
+                         endpoints), its ``namespace`` and ``run`` id, for ``animat monitor/workers RUN``
 
 Every file but the .jsonl logs is written to a temporary name, fsynced and
 renamed, so a crash leaves the old or the new version, never a torn one; the
@@ -121,6 +123,60 @@ class RunDirectory:
             raise ValueError(f"{self.path} is in use by another animat evolve") from None
         self._lock = fd
 
+    def in_use(self) -> bool:
+        """Whether a process holds the directory's lock now (a coordinator is running the run).
+
+        For other processes (monitor, workers): probing closes the descriptor, which would drop a
+        lock this process itself held.
+        """
+        try:
+            fd = os.open(self.path / ".lock", os.O_RDWR)
+        except FileNotFoundError:
+            return False
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EACCES, errno.EAGAIN):
+                return True
+            raise
+        finally:
+            os.close(fd)  # closing drops a lock this probe took
+        return False
+
+    @property
+    def endpoint_path(self) -> Path:
+        return self.path / "endpoint.json"
+
+    def write_endpoint(self, doc: dict) -> None:
+        atomic_write(self.endpoint_path, (json.dumps(doc) + "\n").encode())
+
+    def clear_endpoint(self) -> None:
+        self.endpoint_path.unlink(missing_ok=True)
+
+    def endpoint(self) -> dict:
+        """Where the run's network is reached while it runs; a ValueError says why there is none."""
+        self.config()  # a run directory at all?
+        if not self.in_use():
+            done = len(self.records())
+            raise ValueError(
+                f"{self.path}: no animat evolve is running it now ({done} generation{'s' * (done != 1)} "
+                f"recorded; see them with: animat plot {self.path})"
+            )
+        try:
+            return json.loads(self.endpoint_path.read_text())
+        except FileNotFoundError:
+            raise ValueError(
+                f"{self.path}: its run evaluates in-process (or is starting): no network to watch"
+            ) from None
+
+    def check_unused(self, probe: bool = False) -> None:
+        """Refuse (ValueError) a directory that holds a run that finished a generation; with
+        ``probe`` (a process that does not hold the lock), one that a coordinator is running too."""
+        if probe and self.in_use():
+            raise ValueError(f"{self.path} is in use by another animat evolve")
+        if (self.path / "config.json").exists() and self.started():
+            raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
+
     def started(self) -> bool:
         """Whether a run here has finished a generation (a checkpoint or a record exists)."""
         return self.checkpoint_path.exists() or bool(self.records())
@@ -143,8 +199,7 @@ class RunDirectory:
         A directory whose run never finished one (its start failed) is started afresh.
         """
         self.lock()
-        if (self.path / "config.json").exists() and self.started():
-            raise ValueError(f"{self.path} already holds a run: resume it with --resume, or choose --out")
+        self.check_unused()
         for stale in [*self.path.glob("*.json"), *self.path.glob("*.npy"), *self.path.glob("generations/*")]:
             stale.unlink()  # what a start that failed before its first record left
         self.validation_path.unlink(missing_ok=True)
