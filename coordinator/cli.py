@@ -35,6 +35,9 @@ DEFAULT_CAPACITY = 16
 Batches of ~10 already amortize a query's round trip (benchmarks/distributed.py); more gains nothing."""
 
 
+MAZE_HELP = (
+    f"built-in maze name or maze JSON file (default: a run's rule set, its run's maze; else {DEFAULT_MAZE})"
+)
 RUN_DIR_HELP = "the directory of a running animat evolve: its network, namespace and run (no zenoh flags)"
 
 
@@ -63,7 +66,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
 
     _check_flags(args, positive=("rules",), non_negative=("seed",))
 
-    maze = Maze.resolve(args.maze)
+    maze = None if args.maze is None else Maze.resolve(args.maze)
     settings: dict = {}
     if args.random:
         rules, label = (
@@ -72,12 +75,14 @@ def cmd_trial(args: argparse.Namespace) -> int:
         )
     elif args.rule_set:
         saved = load_saved(args.rule_set)
-        rules, label = saved.rules, saved.label
+        rules, label = saved.rules, saved.name
         if saved.config is not None:
             c = saved.config
             settings = {"robot": c.robot, "fuzzy": c.fuzzy, "max_steps": c.trial.max_steps}
+            maze = maze or c.maze
     else:
         raise ValueError("give a rule set file, or --random")
+    maze = maze or Maze.resolve(DEFAULT_MAZE)
     start = args.start or maze.default_start
     result = run_trial(rules, maze, start=start, seed=args.seed, **settings)
     print(f"{maze.name}/{start}: {result.summary(settings.get('robot'))}")
@@ -487,9 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rule_set", nargs="?", help="rule set JSON file")
     p.add_argument("--random", action="store_true", help="use a random rule set (from --seed)")
     p.add_argument("--rules", type=int, default=50, help="rules in a random rule set (default 50)")
-    p.add_argument(
-        "--maze", default=DEFAULT_MAZE, help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})"
-    )
+    p.add_argument("--maze", help=MAZE_HELP)
     p.add_argument("--start", help="named start (default: the maze's first)")
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the random rule set and sensor noise (default 0)"
@@ -588,9 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("replay", help="run a saved rule set on any maze and start, and draw it")
     p.add_argument("rule_set", help="rule set JSON file (e.g. a run's best.json)")
-    p.add_argument(
-        "--maze", default=DEFAULT_MAZE, help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})"
-    )
+    p.add_argument("--maze", help=MAZE_HELP)
     p.add_argument("--start", help="named start (default: the maze's first)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("-o", "--output", default="replay.png", help="image file (default replay.png)")

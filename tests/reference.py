@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -23,9 +24,16 @@ def output_mf(theta: float, k: int) -> float:
     return max(0.0, 1.0 - abs(theta - c) / (math.pi / 8))
 
 
+@functools.cache
+def _output_mfs(grid: int) -> tuple[np.ndarray, np.ndarray]:
+    """θ on the grid, and output_mf(θ, k) there for k = 1..17 (row k - 1): computed once."""
+    thetas = np.linspace(-math.pi, math.pi, grid)
+    return thetas, np.array([[output_mf(t, k) for t in thetas] for k in range(1, 18)])
+
+
 def steer(rules: np.ndarray, distances: np.ndarray, cutoff: float = 0.01, grid: int = 40001) -> float:
     """Per-rule loop, min implication, max aggregation, centroid on a fine grid."""
-    thetas = np.linspace(-math.pi, math.pi, grid)
+    thetas, output_mfs = _output_mfs(grid)
     aggregate = np.zeros(grid)
     for rule in rules:
         w = 1.0
@@ -33,7 +41,7 @@ def steer(rules: np.ndarray, distances: np.ndarray, cutoff: float = 0.01, grid: 
             w *= input_mf(float(distances[s]), int(rule[s]))
         if w < cutoff:
             continue
-        mf = np.array([output_mf(t, int(rule[5])) for t in thetas])
+        mf = output_mfs[int(rule[5]) - 1]
         aggregate = np.maximum(aggregate, np.minimum(w, mf))
     step = thetas[1] - thetas[0]
     area = step * (aggregate.sum() - 0.5 * (aggregate[0] + aggregate[-1]))  # trapezoid rule

@@ -84,7 +84,7 @@ def test_every_command_help_page_has_its_summary_and_defaults():
     for name, page in commands.items():
         assert page.description, f"animat {name} --help has no description"
     assert RunSettings().maze == DEFAULT_MAZE  # trial, replay and evolve: one default maze
-    assert commands["trial"].parse_args([]).maze == commands["replay"].parse_args(["x"]).maze == DEFAULT_MAZE
+    assert f"else {DEFAULT_MAZE})" in " ".join(commands["trial"].format_help().split())
     pages = {name: " ".join(page.format_help().split()) for name, page in commands.items()}
     assert "see docs" not in pages["evolve"] and "client when only --connect is given" in pages["evolve"]
     assert "(repeatable; default tcp/127.0.0.1:7447)" in pages["router"] and "--mode" not in pages["router"]

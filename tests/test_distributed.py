@@ -334,8 +334,7 @@ def test_worker_waiting_for_a_router_stops_on_sigterm():
 
     proc = spawn("worker", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}")  # no router there
     try:
-        time.sleep(2.0)
-        assert proc.poll() is None  # still waiting for the router
+        assert "waiting for a zenoh router" in proc.stderr.readline()  # its handlers are in place
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0
     finally:

@@ -176,6 +176,9 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     generations = shown_generations(lines)
     assert generations == list(range(len(generations))), lines  # history then live: no gaps, no repeats
     assert len(generations) >= 6 and lines[-1].strip() == "watched  stopped"
+    # only the monitor's own lines: zenoh's log (to stdout, e.g. an "Unknown token" ERROR as a run's
+    # token goes) once landed here, after the last line, about once in 45 runs
+    assert all(line.startswith("watched  ") for line in lines), lines
 
 
 def test_monitor_reports_a_run_whose_coordinator_was_killed(tmp_path, router, namespace, workers):

@@ -72,7 +72,7 @@ def test_a_coordinator_with_no_workers_says_how_long_and_how_to_bound_it(tmp_pat
     try:
         assert "run directory" in coordinator.stderr.readline()
         assert coordinator.stderr.readline() == (
-            f"no worker in namespace '{namespace}' yet: waiting for one to join "
+            f"no sim worker in namespace '{namespace}' yet: waiting for one to join "
             "(2 s so far; --wait-workers S stops waiting after S s)\n"
         )
         coordinator.send_signal(signal.SIGINT)

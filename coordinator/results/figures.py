@@ -21,31 +21,82 @@ def _pyplot():
     return plt
 
 
+_LABEL_PLACES = [  # offset (points) and alignment beside the start point; the first that fits wins
+    ((6, 6), "left", "bottom"),
+    ((-6, 6), "right", "bottom"),
+    ((6, -6), "left", "top"),
+    ((-6, -6), "right", "top"),
+    ((0, -9), "center", "top"),
+    ((0, 9), "center", "bottom"),
+    ((8, -16), "right", "top"),
+    ((-8, -16), "left", "top"),
+    ((8, 16), "right", "bottom"),
+    ((-8, 16), "left", "bottom"),
+]
+
+
 def draw_maze(ax, maze: Maze) -> None:
-    """Walls, obstacles, starts (arrow along the heading) and goal of ``maze`` on axes ``ax``."""
+    """Walls, obstacles, starts (arrow along the heading) and goal of ``maze`` on axes ``ax``.
+
+    Call it on axes of their final size: a start's label goes where it fits inside the walls,
+    clear of the obstacles and of the start's arrow.
+    """
     from matplotlib.patches import Rectangle
 
     w, h = maze.size
+    ax.set_xlim(-0.02 * w, 1.02 * w)
+    ax.set_ylim(-0.02 * h, 1.02 * h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
     ax.add_patch(Rectangle((0, 0), w, h, fill=False, lw=2, ec="black"))
     for x0, y0, x1, y1 in maze.obstacles:
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fc="0.35", ec="black"))
     arrow = 0.04 * max(w, h)
     for name, (x, y, psi) in maze.starts.items():
         ax.plot(x, y, "o", color="tab:green", ms=6)
-        ax.arrow(x, y, arrow * np.cos(psi), arrow * np.sin(psi), width=arrow / 8, color="tab:green")
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(6, 6), color="tab:green")
+        tip = (x + arrow * np.cos(psi), y + arrow * np.sin(psi))
+        ax.arrow(x, y, tip[0] - x, tip[1] - y, width=arrow / 8, color="tab:green")
+        pad = arrow / 8
+        shaft = (min(x, tip[0]) - pad, min(y, tip[1]) - pad, max(x, tip[0]) + pad, max(y, tip[1]) + pad)
+        _label_start(ax, name, (x, y), (w, h), [*map(tuple, maze.obstacles), shaft])
     if maze.goal is not None:
         ax.plot(*maze.goal, "*", color="tab:orange", ms=12)
-    ax.set_xlim(-0.02 * w, 1.02 * w)
-    ax.set_ylim(-0.02 * h, 1.02 * h)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+
+
+def _label_start(ax, name: str, at: tuple, size: tuple, blocked: list[tuple]) -> None:
+    """Annotate ``at`` with ``name`` at the first place of _LABEL_PLACES inside the walls (``size``
+    m) and clear of the ``blocked`` boxes (x0, y0, x1, y1) in m; if none is, where it covers least."""
+    renderer = ax.figure.canvas.get_renderer()
+    margin = 0.01 * max(size)
+    inner = (margin, margin, size[0] - margin, size[1] - margin)
+    costs = []
+    for offset, ha, va in _LABEL_PLACES:
+        label = ax.annotate(
+            name, at, textcoords="offset points", xytext=offset, ha=ha, va=va, color="tab:green"
+        )
+        box = label.get_window_extent(renderer).transformed(ax.transData.inverted())
+        box = (box.x0, box.y0, box.x1, box.y1)
+        cost = _area(box) - _overlap(box, inner) + sum(_overlap(box, b) for b in blocked)
+        if cost <= 0:
+            return
+        label.remove()
+        costs.append(cost)
+    offset, ha, va = _LABEL_PLACES[int(np.argmin(costs))]
+    ax.annotate(name, at, textcoords="offset points", xytext=offset, ha=ha, va=va, color="tab:green")
+
+
+def _area(box: tuple) -> float:
+    return max(0.0, box[2] - box[0]) * max(0.0, box[3] - box[1])
+
+
+def _overlap(a: tuple, b: tuple) -> float:
+    return _area((max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])))
 
 
 def _save(fig, path: str | Path) -> Path:
     path = Path(path)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight", pad_inches=0.1)  # a legend beside the axes is kept whole
     _pyplot().close(fig)
     return path
 
@@ -70,14 +121,27 @@ def save_trial_figure(
     rays: bool = False,
     activity: np.ndarray | None = None,
 ) -> Path:
+    """:func:`trial_figure` to an image file (.png, .svg, ...)."""
+    return _save(trial_figure(maze, start, result, title, robot, rays, activity), path)
+
+
+def trial_figure(
+    maze: Maze,
+    start: str | None,
+    result: TrialResult,
+    title: str,
+    robot: Robot | None = None,
+    rays: bool = False,
+    activity: np.ndarray | None = None,
+):
     """The paper's figure: maze, trajectory from its start, the end marked (x: a collision).
 
     rays: draw the five sensor rays at a few points. activity: (steps, R) firing
-    strengths; colour each step by its most strongly firing rule.
+    strengths; colour each step by its most strongly firing rule (legend beside the maze).
     """
     plt = _pyplot()
     robot = robot or Robot()
-    fig, ax = plt.subplots(figsize=(5.5, 5.5), dpi=100)
+    fig, ax = plt.subplots(figsize=(7.0 if activity is not None else 5.5, 5.5), dpi=100)
     draw_maze(ax, maze)
     x0, y0, psi0 = maze.start_pose(start)
     path_xy = np.vstack([[x0, y0], result.trajectory[:, :2].astype(float)])
@@ -94,7 +158,10 @@ def save_trial_figure(
         for i, r in enumerate(top):
             ax.plot([], [], color=colours(i % 10), label=f"rule {r}")
         ax.plot([], [], color="0.7", label="other / none")
-        ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+        # beside the axes: inside, it would cover starts and obstacles
+        ax.legend(
+            loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=7, title="most active"
+        )
     else:
         ax.plot(path_xy[:, 0], path_xy[:, 1], color="tab:blue", lw=1)
     if rays and len(result.trajectory):
@@ -110,13 +177,13 @@ def save_trial_figure(
                     alpha=0.6,
                 )
     end = path_xy[-1]
-    if result.collided:
-        ax.plot(*end, "x", color="tab:red", ms=10, mew=2, label="collision")
+    if result.collided:  # not clipped: a collision in a corner is drawn whole
+        ax.plot(*end, "x", color="tab:red", ms=10, mew=2, label="collision", clip_on=False, zorder=5)
     else:
-        ax.plot(*end, "s", color="tab:purple", ms=6, label="end")
+        ax.plot(*end, "s", color="tab:purple", ms=6, label="end", clip_on=False, zorder=5)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def fitness_labels(runs: list[str]) -> list[str]:
@@ -136,26 +203,53 @@ def draw_reality_gap(ax, label: str, colour, validations: list[dict]) -> None:
 def save_fitness_figure(
     runs: dict[str, list[dict]], path: str | Path, validations: dict[str, list[dict]] | None = None
 ) -> Path:
-    """Best / mean / worst fitness per generation and per fitness evaluation, one colour a run.
+    """:func:`fitness_figure` to an image file."""
+    return _save(fitness_figure(runs, validations), path)
 
+
+def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict]] | None = None):
+    """Fitness per generation (left) and per fitness evaluation (right), one colour a run.
+
+    Each run: its best so far (thick), and each generation's best / mean / worst; a run that
+    spends one trial a generation (Mich1) has one per-generation series, that trial's D.
     validations: per run label, its validation records; if any, a third panel draws the reality gap.
     """
     plt = _pyplot()
+    from matplotlib.lines import Line2D
+
     validations = {label: v for label, v in (validations or {}).items() if v}
     panels = 3 if validations else 2
-    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4), dpi=100, sharey=True)
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4), dpi=100, sharey=True)
     colours = plt.get_cmap("tab10")
-    for i, (label, records) in enumerate(runs.items()):
+    one_trial = False
+    for i, records in enumerate(runs.values()):
         colour = colours(i % 10)
+        best_so_far = np.maximum.accumulate([r["best"] for r in records])
+        single = all(r.get("evaluations_in_generation", 2) == 1 for r in records)
+        one_trial |= single
         for ax, key in zip(axes, ("generation", "evaluations")):
             x = [r[key] for r in records]
-            ax.plot(x, [r["best"] for r in records], color=colour, lw=1.5, label=f"{label} best")
-            ax.plot(x, [r["mean"] for r in records], color=colour, lw=1, ls="--", label=f"{label} mean")
-            ax.plot(x, [r["worst"] for r in records], color=colour, lw=0.8, ls=":", label=f"{label} worst")
+            ax.plot(x, best_so_far, color=colour, lw=2)
+            if single:
+                ax.plot(x, [r["best"] for r in records], color=colour, lw=0.7, alpha=0.45)
+                continue
+            ax.plot(x, [r["best"] for r in records], color=colour, lw=0.9)
+            ax.plot(x, [r["mean"] for r in records], color=colour, lw=0.9, ls="--")
+            ax.plot(x, [r["worst"] for r in records], color=colour, lw=0.8, ls=":")
     axes[0].set_xlabel("generation")
     axes[1].set_xlabel("fitness evaluations (trials)")
     axes[0].set_ylabel("fitness D (m)")
-    axes[1].legend(fontsize=7, loc="lower right")
+    run_keys = [Line2D([], [], color=colours(i % 10), lw=2, label=label) for i, label in enumerate(runs)]
+    series = [
+        Line2D([], [], color="0.3", lw=2, label="best so far"),
+        Line2D([], [], color="0.3", lw=0.9, label="generation's best"),
+        Line2D([], [], color="0.3", lw=0.9, ls="--", label="generation's mean"),
+        Line2D([], [], color="0.3", lw=0.8, ls=":", label="generation's worst"),
+    ]
+    if one_trial:
+        series.append(Line2D([], [], color="0.3", lw=0.7, alpha=0.45, label="the generation's one trial"))
+    axes[0].legend(handles=run_keys, fontsize=7, loc="best", title="run", title_fontsize=7)
+    axes[1].legend(handles=series, fontsize=7, loc="best", title="series", title_fontsize=7)
     if validations:
         for i, label in enumerate(runs):
             if label in validations:
@@ -165,5 +259,6 @@ def save_fitness_figure(
         axes[2].legend(fontsize=7, loc="lower right")
     for ax in axes:
         ax.grid(alpha=0.3)
+    fig.suptitle(f"fitness of {', '.join(runs)}", fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig

@@ -23,9 +23,12 @@ class SavedRuleSet:
 
     rules: np.ndarray
     label: str
+    """Where it came from: the file's path."""
     config: RunConfig | None
     generation: int | None = None
     trial: TrialResult | None = None
+    name: str = ""
+    """For a figure's title: the file's name, after its run directory's name if it is in one."""
 
 
 def _run_config(run: Path) -> RunConfig | None:
@@ -74,7 +77,9 @@ def load_saved(source: str | Path, generation: str = "best") -> SavedRuleSet:
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{path}: malformed 'trial' ({type(exc).__name__}: {exc})") from None
     gen = doc.get("generation") if isinstance(doc, dict) else None
-    return SavedRuleSet(rules, str(path), config, gen, trial)
+    whole, run_whole = path.resolve(), run.resolve()
+    name = f"{run_whole.name}/{whole.relative_to(run_whole)}" if config is not None else path.name
+    return SavedRuleSet(rules, str(path), config, gen, trial, name)
 
 
 def step_strengths(
