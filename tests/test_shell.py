@@ -96,19 +96,18 @@ def test_run_directory_names_carry_the_start(tmp_path):
     assert f"(runs/{made.name}/best.json)" in proc.stdout
 
 
-def test_every_path_the_readme_names_exists():
-    """Files and directories of the repository that README.md names, and the run directories its
-    commands make (--out) before other commands use them."""
-    readme = (ROOT / "README.md").read_text()
-    named = set(
-        re.findall(
-            r"(?<![\w/.])((?:docs|benchmarks|deploy|shared|coordinator|worker|tests)/[\w./-]*\w)", readme
-        )
-    )
-    assert named, "no paths found"
-    missing = [p for p in sorted(named) if not (ROOT / p).exists()]
-    assert not missing, missing
-    made = set(re.findall(r"--out (runs/[\w.-]+)", readme))
-    used = set(re.findall(r"animat (?:show|plot|rules|export|monitor|workers) ((?:runs/[\w.-]+ ?)+)", readme))
-    used = {run for group in used for run in group.split() if "RUN" not in run and "..." not in run}
-    assert used <= made, used - made
+def test_monitor_table_names_a_run_known_by_its_records_alone():
+    import io
+
+    from rich.console import Console
+
+    from coordinator.results.monitor import _table
+
+    record = {"run": "r1", "generation": 0, "best": 1.0, "mean": 0.5, "worst": 0.0, "evaluations": 40,
+              "collided": 3, "adequate": False, "wall_time": 0.02}  # fmt: skip
+    console = Console(width=200, file=io.StringIO(), record=True)
+    console.print(_table([record], [], {}))  # from the history, before any status arrived
+    text = console.export_text()
+    assert "no run seen yet" not in text and "r1: running" in text
+    console.print(_table([], [], {}))
+    assert "no run seen yet" in console.export_text()

@@ -27,7 +27,7 @@ class ExperimentProgress:
         self, arms: dict[str, int], budgets: dict[str, int], done: dict[str, int], quiet: bool = False
     ) -> None:
         """``arms``: runs per arm; ``budgets``: trials per run of each arm; ``done``: runs already ended."""
-        self.console = Console(stderr=True, quiet=quiet)
+        self.console = Console(stderr=True, quiet=quiet, soft_wrap=True)  # piped: whole lines
         self.arms = arms
         self.budgets = budgets
         self.counts = {arm: Counter(finished=done.get(arm, 0)) for arm in arms}
