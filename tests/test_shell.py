@@ -96,6 +96,24 @@ def test_run_directory_names_carry_the_start(tmp_path):
     assert f"(runs/{made.name}/best.json)" in proc.stdout
 
 
+def test_every_path_the_readme_names_exists():
+    """Files and directories of the repository that README.md names, and the run directories its
+    commands make (--out) before other commands use them."""
+    readme = (ROOT / "README.md").read_text()
+    named = set(
+        re.findall(
+            r"(?<![\w/.])((?:docs|benchmarks|deploy|shared|coordinator|worker|tests)/[\w./-]*\w)", readme
+        )
+    )
+    assert named, "no paths found"
+    missing = [p for p in sorted(named) if not (ROOT / p).exists()]
+    assert not missing, missing
+    made = set(re.findall(r"--out (runs/[\w.-]+)", readme))
+    used = set(re.findall(r"animat (?:show|plot|rules|export|monitor|workers) ((?:runs/[\w.-]+ ?)+)", readme))
+    used = {run for group in used for run in group.split() if "RUN" not in run and "..." not in run}
+    assert used <= made, used - made
+
+
 def test_monitor_table_names_a_run_known_by_its_records_alone():
     import io
 
