@@ -109,13 +109,14 @@ def sigterm_latency(session: zenoh.Session, endpoint: str, n: int) -> list[float
     return out
 
 
-def oversize_rss(session: zenoh.Session, endpoint: str, megabytes: int) -> tuple[int, int, str]:
-    wid = f"bench-rss-{os.getpid()}"
+def request_rss(session: zenoh.Session, endpoint: str, payload: bytes) -> tuple[int, int, str]:
+    """A fresh worker's peak RSS before and after one request, and its error reply."""
+    wid = f"bench-rss-{os.getpid()}-{len(payload)}"
     proc = start_worker(endpoint, wid)
     try:
         wait_until(lambda: info(session, wid) is not None)
         before = peak_rss(proc.pid)
-        (reply,) = list(session.get(eval_key("animat", wid), payload=b"\0" * (megabytes << 20), timeout=120))
+        (reply,) = list(session.get(eval_key("animat", wid), payload=payload, timeout=120))
         return before, peak_rss(proc.pid), decode_error(reply.err.payload.to_bytes())[0]
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -154,10 +155,16 @@ def measure_workers(endpoint: str, args: argparse.Namespace) -> None:
             f"SIGTERM to exit mid-request (16 x 243 rules x 10^6 steps): "
             f"median {np.median(latency):.2f} s, worst {max(latency):.2f} s over {len(latency)}"
         )
-        before, after, error = oversize_rss(session, endpoint, args.oversize_mb)
+        before, after, error = request_rss(session, endpoint, b"\0" * (args.oversize_mb << 20))
         print(
             f"peak RSS {before / 2**20:.0f} MiB at rest, {after / 2**20:.0f} MiB after a "
             f"{args.oversize_mb} MiB payload ({error})"
+        )
+        valid = dataclasses.replace(long_request(), timeout=3.0)
+        before, after, error = request_rss(session, endpoint, encode_request(valid))
+        print(
+            f"peak RSS {before / 2**20:.0f} MiB at rest, {after / 2**20:.0f} MiB after a valid "
+            f"16 x 10^6-step request without trajectories ({error})"
         )
 
 

@@ -110,7 +110,7 @@ class Maze:
             raise MazeError(where, f"'name' must be a string of <= 100 characters, got {checks.short(name)}")
         if not isinstance(doc["starts"], dict):
             raise MazeError(where, "'starts' must map names to [x, y, heading]")
-        if not isinstance(doc.get("obstacles", []), list):
+        if not isinstance(doc.get("obstacles", []), (list, tuple)):
             raise MazeError(where, "'obstacles' must be a list of [x0, y0, x1, y1]")
         return cls(
             size=doc["size"],

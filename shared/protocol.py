@@ -178,10 +178,12 @@ def check_size(size: int, max_bytes: int, what: str = "request") -> None:
         raise ProtocolError(f"{what} of {size} bytes exceeds the limit of {max_bytes} bytes")
 
 
-def _unpack(payload: bytes, max_bytes: int, what: str) -> dict:
+def _unpack(payload: bytes, max_bytes: int, what: str, use_list: bool = True) -> dict:
     check_size(len(payload), max_bytes, what)
     try:
-        doc = msgpack.unpackb(payload, raw=False, strict_map_key=False, max_map_len=_MAX_MAP_LEN)
+        doc = msgpack.unpackb(
+            payload, raw=False, strict_map_key=False, max_map_len=_MAX_MAP_LEN, use_list=use_list
+        )
     except Exception as exc:  # msgpack raises several unrelated types on garbage
         raise ProtocolError(f"{what} is not valid msgpack ({type(exc).__name__})") from None
     if not isinstance(doc, dict):
@@ -199,12 +201,12 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
 
     Rule sets are not validated here: a bad rule set is a per-candidate error.
     """
-    doc = _unpack(payload, max_bytes, "request")
+    doc = _unpack(payload, max_bytes, "request", use_list=False)  # tuples: 2.5x faster for big mazes
     packed = _field(doc, "rule_sets", dict)
     shape = packed.get("shape")
     data = packed.get("data")
     if not (
-        isinstance(shape, list)
+        isinstance(shape, tuple)
         and len(shape) == 3
         and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
         and shape[2] == len(FIELDS)
@@ -215,7 +217,7 @@ def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Reques
     if not isinstance(data, bytes) or len(data) != 4 * shape[0] * shape[1] * shape[2]:
         raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
     rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
-    seeds = _field(doc, "seeds", list)
+    seeds = _field(doc, "seeds", tuple)
     if len(seeds) != shape[0] or not all(
         isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63 for s in seeds
     ):

@@ -26,8 +26,8 @@ from shared.rules import N_SENSORS, validate_rule_sets
 
 MAX_STEPS = 2000
 """Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
-CHUNK_WORK = 10**7
-"""Rule evaluations plus ray-box tests per kernel call between checks for abandoning (~0.05 s)."""
+CHUNK_WORK = 2 * 10**6
+"""Rule evaluations plus ray-box tests per kernel call between checks for abandoning (~0.01 s)."""
 
 
 class Abandoned(Exception):

@@ -88,7 +88,7 @@ def refusal(payload: bytes, max_work: int = 10**10) -> str | None:
         (("max_steps",), 10**6 + 1, "max_steps must lie in 1..1000000"),
         (("timeout",), math.nan, "'timeout' must be positive"),
         (("rule_sets", "shape"), [3, 40, 5], "rule_sets.shape must be"),
-        (("protocol",), [[[[1]]]], r"protocol version \[\[\[\[...\]\]\]\] not supported"),
+        (("protocol",), [[[[1]]]], r"protocol version \(\(\(\(...\),\),\),\) not supported"),
     ],
 )
 def test_every_number_is_checked_finite_and_in_range_with_a_one_line_error(path, value, message):
