@@ -45,8 +45,10 @@ from shared.protocol import (
 )
 from shared.sim import Abandoned, TrialResult
 
-MAX_QUEUED = 8
+MAX_QUEUED = 64
 """Default most eval queries waiting (not counting the one running); more get a "busy" reply."""
+MAX_QUEUED_BYTES = 64 * 1024 * 1024
+"""Most payload bytes of the queries waiting; a query that would pass it gets a "busy" reply."""
 MAX_SECONDS = 600.0
 """Default s after its arrival at which a request still running is abandoned."""
 STOP_GRACE = 0.3
@@ -111,6 +113,7 @@ class Worker:
         self.stats = {"requests": 0, "evaluations": 0, "errors": 0, "busy": False, "started": time.time()}
         self._lock = threading.Lock()  # stats are counted on zenoh's threads and the main thread
         self._queries: queue.Queue = queue.Queue()
+        self._queued_bytes = 0
         self._stop: threading.Event | None = None
         self._stopped_at: float | None = None
 
@@ -135,13 +138,24 @@ class Worker:
             with query:
                 query.reply_err(encode_error(str(exc)))
             return
-        if self._queries.qsize() >= self.max_queued:
+        with self._lock:
+            waiting = self._queries.qsize()
+            full = waiting >= self.max_queued or self._queued_bytes + size > MAX_QUEUED_BYTES
+            if not full:
+                self._queued_bytes += size
+                self._queries.put((time.monotonic(), size, query))
+        if full:
             self._count(requests=1)
-            busy = f"worker {self.info.worker_id} is busy ({self.max_queued} queries waiting)"
+            busy = f"worker {self.info.worker_id} is busy ({waiting} queries waiting)"
             with query:
                 query.reply_err(encode_error(busy, retry=True))
-            return
-        self._queries.put((time.monotonic(), query))
+
+    def _next(self, timeout: float) -> tuple[float, zenoh.Query]:
+        """The next waiting query and its arrival time; queue.Empty after ``timeout`` s."""
+        arrived, size, query = self._queries.get(timeout=timeout)
+        with self._lock:
+            self._queued_bytes -= size
+        return arrived, query
 
     def stopped_at(self) -> float | None:
         """When this worker first saw its stop (monotonic s), or None while it runs."""
@@ -219,7 +233,7 @@ class Worker:
             while True:
                 stopped = self.stopped_at()
                 try:
-                    arrived, query = self._queries.get(timeout=0.1 if stopped is None else 0)
+                    arrived, query = self._next(timeout=0.1 if stopped is None else 0)
                 except queue.Empty:
                     if stopped is not None:
                         break
@@ -233,7 +247,7 @@ class Worker:
             evaluations.undeclare()
             while True:
                 try:
-                    self.refuse(self._queries.get_nowait()[1])
+                    self.refuse(self._next(timeout=0)[1])
                 except queue.Empty:
                     break
             status.undeclare()
