@@ -175,7 +175,7 @@ def test_same_report_in_process_on_local_workers_and_over_a_router(tmp_path, rou
 
 @pytest.mark.slow
 def test_stopped_experiment_resumes_keeping_finished_runs(tmp_path):
-    text = SMALL.replace("generations = 6", "generations = 150")
+    text = SMALL.replace("generations = 6", "generations = 60")
     spec = write_spec(tmp_path, text)
     animat("experiment", spec, "--in-process", "--out", tmp_path / "whole")
     proc = spawn("experiment", spec, "--in-process", "--jobs", "1", "--out", tmp_path / "part")

@@ -144,14 +144,17 @@ class WorkerPool:
             raise EvaluationError(f"every local worker process exited (exit codes {codes})")
         return False
 
-    def evaluator(self, spec: TrialSpec, evaluate_on: str = "sim", on_close=lambda: None) -> ZenohEvaluator:
+    def evaluator(
+        self, spec: TrialSpec, evaluate_on: str = "sim", on_close=lambda: None, max_inflight: int = 2
+    ) -> ZenohEvaluator:
         """An evaluator of ``spec``'s trials on this pool's workers of kind ``evaluate_on`` (sim, robot,
-        or any); closing it leaves the pool open."""
+        or any), with at most ``max_inflight`` queries at each worker; closing it leaves the pool open."""
         args = self.args
         return ZenohEvaluator(
             self.session,
             spec,
             args.namespace,
+            max_inflight=max_inflight,
             batch_size=args.batch_size,
             timeout=args.timeout,
             wait_workers=args.wait_workers,

@@ -45,17 +45,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _default_jobs(args: argparse.Namespace, pool) -> int:
-    """--jobs, else 1 in-process, else 4 runs per worker (local, or alive on the network now)."""
+    """--jobs, else 1 in-process, else 4 runs per worker (local, or alive on the network now), at most
+    a worker's queue (MAX_QUEUED): each run keeps one query at every worker, and a worker answers
+    queries beyond its queue "busy", which makes a run give the worker up."""
     from shared.protocol import alive_pattern
+    from worker.serve import MAX_QUEUED
 
     if args.jobs:
         return args.jobs
     if pool is None:
         return 1
     if pool.processes:
-        return 4 * len(pool.processes)
+        return min(MAX_QUEUED, 4 * len(pool.processes))
     replies = pool.session.liveliness().get(alive_pattern(args.namespace), timeout=2)
-    return 4 * max(1, sum(r.ok is not None for r in replies))
+    return min(MAX_QUEUED, 4 * max(1, sum(r.ok is not None for r in replies)))
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
@@ -65,6 +68,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.runs.evolve import StopFlag, trial_spec
     from coordinator.runs.experiment import Experiment, budget, run_all
     from coordinator.runs.experiment_progress import ExperimentProgress
+    from worker.serve import MAX_QUEUED
 
     _check_flags(
         args,
@@ -112,10 +116,15 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                 pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
 
                 def make_evaluator(config):
-                    return pool.evaluator(trial_spec(config), config.run.evaluate_on)
+                    return pool.evaluator(trial_spec(config), config.run.evaluate_on, max_inflight=1)
 
             jobs = _default_jobs(args, pool)
             progress.say(f"{jobs} runs in flight at once")
+            if pool is not None and jobs > MAX_QUEUED:
+                progress.say(
+                    f"warning: --jobs {jobs} keeps more queries at each worker than its default queue of "
+                    f"{MAX_QUEUED}: start the workers with --max-queued {jobs} or more"
+                )
             hooks = _Hooks(exp, progress, pool, args.namespace)
             ends = run_all(
                 exp,
