@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--jobs",
         type=int,
         metavar="K",
-        help="runs in flight at once (default: 1 in-process, else 4 per worker)",
+        help="runs in flight at once (default: 1 in-process, else 4 per worker, at most 8)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines; only the summary")
     add_pool_arguments(p)
