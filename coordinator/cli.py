@@ -16,7 +16,7 @@ from coordinator.engines.mich1 import CREDITS
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
-from coordinator.evaluation.launch import add_pool_arguments
+from coordinator.evaluation.launch import add_pool_arguments, add_router_arguments
 from coordinator.runs import experiment_cli
 from shared import zenoh_config
 from shared.maze import Maze
@@ -188,14 +188,26 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_evaluator(args: argparse.Namespace, spec, stop, say, evaluate_on: str = "sim", reachable=None):
+def _make_evaluator(
+    args: argparse.Namespace, spec, stop, say, warn, run_dir, on_quarantine, evaluate_on="sim", reachable=None
+):
     if args.in_process:
         from coordinator.evaluation.evaluate import InProcessEvaluator
 
         return InProcessEvaluator(spec)
     from coordinator.evaluation.launch import start_zenoh_evaluator
 
-    return start_zenoh_evaluator(args, spec, lambda: stop.requested, say, evaluate_on, reachable)
+    return start_zenoh_evaluator(
+        args,
+        spec,
+        lambda: stop.requested,
+        say,
+        evaluate_on,
+        reachable,
+        warn=warn,
+        quarantined=run_dir.quarantined(),
+        on_quarantine=on_quarantine,
+    )
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -216,6 +228,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             "target_fitness",
             "validate_every",
         ),
+        fractions=("verify_share",),
         non_negative=("wait_workers", "wait_router", "seed", "validate_wait"),
     )
     network = zenoh_config.uses_network(args)
@@ -274,10 +287,23 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                 if validator is not None:
                     validator.after_generation(record["generation"])
 
+            def on_quarantine(worker: str, reason: str) -> None:
+                run_dir.append_quarantine(worker, reason, engine.generation)
+                if publisher is not None:
+                    publisher.quarantined[worker] = reason
+
             try:
                 # the session first: a network that cannot be reached leaves no run directory behind
                 evaluator = _make_evaluator(
-                    args, trial_spec(config), stop, progress.say, s.evaluate_on, endpoints.extend
+                    args,
+                    trial_spec(config),
+                    stop,
+                    progress.say,
+                    progress.warn,
+                    run_dir,
+                    on_quarantine,
+                    s.evaluate_on,
+                    endpoints.extend,
                 )
                 if engine is None:
                     config, engine, totals = open_run(run_dir, config)
@@ -286,7 +312,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
                 )
                 if hasattr(evaluator, "session"):
-                    from coordinator.evaluation.dispatch import RunPublisher
+                    from coordinator.evaluation.publish import RunPublisher
 
                     about = {
                         "algorithm": s.algorithm,
@@ -297,6 +323,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     run_id = run_id_for(run_dir.path.name)
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
                     run_dir.write_endpoint({"connect": endpoints, "namespace": args.namespace, "run": run_id})
+                    publisher.quarantined.update(run_dir.quarantined())
                     if s.validate_on is not None:
                         from coordinator.evaluation.validate import start_validator
 
@@ -408,9 +435,16 @@ def _finished(config, engine, totals: dict) -> str | None:
 
 
 def _check_flags(
-    args: argparse.Namespace, positive: tuple[str, ...] = (), non_negative: tuple[str, ...] = ()
+    args: argparse.Namespace,
+    positive: tuple[str, ...] = (),
+    non_negative: tuple[str, ...] = (),
+    fractions: tuple[str, ...] = (),
 ):
     """Numeric flags out of range fail before any work, naming the flag."""
+    for name in fractions:
+        value = getattr(args, name)
+        if not 0 <= value <= 1:
+            raise ValueError(f"--{name.replace('_', '-')} must lie in [0, 1], got {value}")
     for name in positive + non_negative:
         value = getattr(args, name, None)
         if value is not None and (value <= 0 if name in positive else value < 0):
@@ -469,7 +503,7 @@ def cmd_workers(args: argparse.Namespace) -> int:
         workers = list_workers(session, args.namespace)
     if args.json:
         for w in workers:
-            print(json.dumps(w))
+            print(json.dumps(w, allow_nan=False))
         return 0
     print(f"{'worker':<24} {'kind':<6} {'capacity':>8} {'host':<16} {'served':>8} {'busy':>5}  now")
     for w in workers:
@@ -478,6 +512,9 @@ def cmd_workers(args: argparse.Namespace) -> int:
             f"{w.get('evaluations', '?'):>8} {str(w.get('busy', '?')):>5}  {routing.worker_activity(w)}"
         )
     print(f"{len(workers)} workers alive")
+    for w in workers:
+        for run, reason in sorted(w.get("quarantined", {}).items()):
+            print(f"{w['worker_id']}: quarantined by run {run}: {reason}")
     return 0
 
 
@@ -565,7 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_worker, own_signals=True)
 
     p = sub.add_parser("router", help="run a zenoh router for runs that span hosts")
-    zenoh_config.add_arguments(p, mode=False, listen_default=zenoh_config.LOCAL_ROUTER)
+    add_router_arguments(p)
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("monitor", help="follow live runs over zenoh: generations and workers")

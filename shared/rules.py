@@ -68,7 +68,7 @@ def random_rule_set(
 def save_rule_set(path: str | Path, rules: np.ndarray, **meta: object) -> None:
     """Write a rule set as JSON: ``{"fields": [...], "rules": [[...], ...], **meta}``."""
     doc = {"fields": list(FIELDS), "rules": np.asarray(rules).tolist(), **meta}
-    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
 
 def load_rule_set(

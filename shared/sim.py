@@ -133,6 +133,12 @@ def is_adequate(
     return not result.collided and result.steps >= max_steps and result.distance >= fraction * maze.diagonal
 
 
+def best_index(results: list[TrialResult], among: list[bool] | None = None) -> int:
+    """The index of the fittest result (the first on ties), optionally among those flagged True."""
+    indices = [i for i in range(len(results)) if among is None or among[i]]
+    return max(indices, key=lambda i: results[i].fitness)
+
+
 def run_trial(
     rules: np.ndarray,
     maze: Maze,

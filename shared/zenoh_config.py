@@ -14,6 +14,8 @@ import time
 
 import zenoh
 
+from shared import secure
+
 LEASE_MS = 2000
 """Session lease: a frozen or cut-off peer is declared gone after about this long."""
 
@@ -50,6 +52,11 @@ def add_arguments(
     g.add_argument("-c", "--zenoh-config", metavar="FILE", help="zenoh JSON5 config file; flags apply on top")
     g.add_argument("--scout", action="store_true", help="enable multicast scouting (peer-to-peer on a LAN)")
     g.add_argument(
+        "--tls",
+        metavar="BUNDLE",
+        help="mutual TLS with this certificate bundle of deploy/make-certs (with --connect tls/HOST:PORT)",
+    )
+    g.add_argument(
         "--cfg",
         action="append",
         default=[],
@@ -64,7 +71,14 @@ LOCAL_ROUTER = "tcp/127.0.0.1:7447"
 
 def uses_network(args: argparse.Namespace) -> bool:
     """Whether the user pointed this process at a zenoh network (else: the embedded default)."""
-    return bool(args.connect or args.listen or args.zenoh_config or args.scout or getattr(args, "mode", None))
+    return bool(
+        args.connect
+        or args.listen
+        or args.zenoh_config
+        or args.scout
+        or getattr(args, "mode", None)
+        or getattr(args, "tls", None)
+    )
 
 
 def config_or_local_router(args: argparse.Namespace) -> zenoh.Config:
@@ -129,7 +143,17 @@ def _insert_endpoints(config: zenoh.Config, flag: str, endpoints: list[str]) -> 
 
 def config_from_args(args: argparse.Namespace, mode: str | None = None) -> zenoh.Config:
     mode = getattr(args, "mode", None) or mode
-    return build_config(mode, args.connect, args.listen, args.zenoh_config, args.scout, args.cfg)
+    config = build_config(mode, args.connect, args.listen, args.zenoh_config, args.scout, args.cfg)
+    tls = getattr(args, "tls", None)
+    if tls:
+        if not all(e.startswith("tls/") for e in args.connect) or not (args.connect or args.zenoh_config):
+            raise ValueError("--tls needs --connect tls/HOST:PORT (the router's TLS endpoint)")
+        secure.insert_client_tls(config, tls)
+    elif any(e.startswith("tls/") for e in args.connect) and not args.zenoh_config:
+        raise ValueError(
+            "--connect tls/...: give --tls BUNDLE too (a certificate bundle of deploy/make-certs)"
+        )
+    return config
 
 
 def reachable_at(config: zenoh.Config) -> list[str]:

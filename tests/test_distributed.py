@@ -225,8 +225,9 @@ def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, 
     assert info["errors"] == len(cases) and info["kind"] == "sim"
 
 
-def test_candidate_failing_on_every_worker_fails_the_run(tmp_path, router, namespace, workers):
+def test_workers_refusing_every_request_are_quarantined(tmp_path, router, namespace, workers):
     first, second = workers(2, "--max-request-bytes", "100")
+    ids = sorted(p.args[p.args.index("--id") + 1] for p in (first, second))
     proc = animat(
         "evolve",
         *PITT1,
@@ -234,15 +235,20 @@ def test_candidate_failing_on_every_worker_fails_the_run(tmp_path, router, names
         router,
         "--namespace",
         namespace,
+        "--wait-workers",
+        "3",
         "--out",
         tmp_path / "x",
         check=False,
         timeout=120,
     )
     assert proc.returncode == 2, proc.stderr
-    assert "failed on every try" in proc.stderr and "exceeds the limit of 100 bytes" in proc.stderr
-    for p in (first, second):
-        assert p.args[p.args.index("--id") + 1] in proc.stderr  # every worker tried is named
+    assert "no worker joined within 3 s (quarantined: " in proc.stderr
+    for worker_id in ids:  # every worker is named with its error
+        assert f"worker {worker_id} quarantined for this run: 3 faults" in proc.stderr
+    assert "exceeds the limit of 100 bytes" in proc.stderr
+    quarantine = [json.loads(line) for line in (tmp_path / "x" / "quarantine.jsonl").read_text().splitlines()]
+    assert sorted(q["worker"] for q in quarantine) == ids
 
 
 def test_workers_command_lists_live_workers(router, namespace, workers):

@@ -8,8 +8,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from coordinator.evaluation.dispatch import RunPublisher
 from coordinator.evaluation.launch import stop_processes
+from coordinator.evaluation.publish import RunPublisher
 from coordinator.results.export import rule_words, steering_words, to_fcl, to_fll
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.protocol import run_key

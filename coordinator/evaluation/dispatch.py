@@ -1,13 +1,21 @@
-"""The zenoh evaluator: send a generation's candidates to workers, gather their trial results.
+"""The zenoh evaluator: send a generation's candidates to workers, check and gather their results.
 
 Workers are discovered through their liveliness tokens and may join or leave
-at any time. zenoh does not load-balance, so each worker is addressed on its
-own key: a generation is cut into batches no larger than a worker's capacity,
-and each worker has at most ``max_inflight`` queries outstanding (so it always
-has the next batch queued). A query that errs, times out, ends without an ok
-reply, or whose worker's token disappears, sends its candidates back to the
-queue, preferably for another worker; late and duplicate replies are ignored.
-A candidate that fails ``max_attempts`` times fails the run with every error.
+at any time; ``coordinator.evaluation.workers`` keeps the table and the faults
+held against each. zenoh does not load-balance, so each worker is addressed on
+its own key: work is cut into batches no larger than a worker's capacity, and
+each worker has at most ``max_inflight`` queries outstanding (so it always has
+the next batch queued). A query that errs, times out, ends without an ok reply,
+or whose worker leaves, sends its candidates back to the queue, preferably for
+another worker; late and duplicate replies are ignored.
+
+Every result is checked for plausibility, and a sample is re-evaluated on
+another worker or in this process (``coordinator.evaluation.verify``): a worker
+whose result differs is quarantined and its results of the generation are
+redone elsewhere. A candidate that failed on every trusted worker is evaluated
+in this process; only if that fails too does the run fail. Trajectories are
+asked for only where the run keeps them: by the re-evaluation of the kept
+results, and from robots (whose trials cannot be repeated).
 
 All zenoh callbacks only put events on one queue; the evaluating thread owns
 all state, so there are no locks. Results depend only on the candidates and
@@ -17,7 +25,6 @@ their seeds, never on which worker ran them or in which order they replied.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import queue
 import sys
@@ -25,29 +32,29 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import zenoh
 
-from coordinator.evaluation.evaluate import Interrupted, TrialSpec
+from coordinator.evaluation.evaluate import InProcessEvaluator, Interrupted, TrialSpec
+from coordinator.evaluation.verify import IN_PROCESS, PROBATION, VERIFY_SHARE, Verifier, plausibility_error
+from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
 from shared import zenoh_config
 from shared.protocol import (
-    PROTOCOL_VERSION,
     ProtocolError,
     Request,
-    WorkerInfo,
     alive_pattern,
     decode_error,
     decode_reply,
     encode_request,
     eval_key,
-    run_key,
 )
 from shared.sim import TrialResult
 
 
 class EvaluationError(RuntimeError):
-    """The generation cannot be evaluated (a candidate failed everywhere, or no workers)."""
+    """The generation cannot be evaluated (a candidate is invalid, or no workers)."""
 
 
 def default_timeout(kind: str, n_candidates: int, spec: TrialSpec) -> float:
@@ -58,24 +65,51 @@ def default_timeout(kind: str, n_candidates: int, spec: TrialSpec) -> float:
     return n_candidates * (2.0 * trial_time + 300.0)
 
 
-@dataclass
+def _short(message: str, limit: int = 200) -> str:
+    """A worker's message cut to ``limit`` characters (it goes to stderr and quarantine.jsonl)."""
+    return message if len(message) <= limit else message[: limit - 3] + "..."
+
+
+@dataclass(eq=False)
+class _Task:
+    """One evaluation of candidate ``index``; a check of another worker's result (``avoid``: that
+    worker) runs only on a simulated worker, so that it can match exactly."""
+
+    index: int
+    avoid: frozenset[str] = frozenset()
+    trajectory: bool = False
+    failures: list[tuple[str, str, int]] = field(default_factory=list)
+    """(worker, error, query id) of each failed try."""
+    result: TrialResult | None = None
+    by: str | None = None
+    query: int | None = None
+
+    def may_run_on(self, wid: str, kind: str) -> bool:
+        if self.avoid and (wid in self.avoid or kind != "sim"):
+            return False
+        return all(w != wid for w, _, _ in self.failures)
+
+
+@dataclass(eq=False)
 class _Query:
+    qid: int
     worker: str
-    indices: list[int]
-
-
-@dataclass
-class _Worker:
-    info: WorkerInfo
-    inflight: set[int] = field(default_factory=set)
+    tasks: list[_Task]
+    timeout: float
+    answered: bool = False
+    replier: str | None = None
 
 
 class ZenohEvaluator:
     """Evaluates candidates on the workers reachable through ``session``.
 
     kinds: the worker kinds it sends work to (None: every kind). Seconds per query: ``timeout``
-    for every kind, else ``timeouts[kind]``, else :func:`default_timeout`. After :meth:`evaluate`,
-    ``served_by[i]`` is the id of the worker whose result candidate i got.
+    for every kind, else ``timeouts[kind]``, else :func:`default_timeout`. verify_share: the
+    random share of results re-evaluated (besides the kept ones and those of workers on
+    probation); on_quarantine(worker, reason) records a quarantine; quarantined: the workers a
+    resumed run had already quarantined; say: notices, warn: what the user must see even when
+    notices are off (quarantines, doubled ids). After :meth:`evaluate`, ``served_by[i]`` is who
+    produced candidate i's result: a worker id, or ``in-process``.
     """
 
     def __init__(
@@ -88,9 +122,14 @@ class ZenohEvaluator:
         batch_size: int | None = None,
         timeout: float | None = None,
         wait_workers: float | None = None,
-        max_attempts: int = 3,
+        verify_share: float = VERIFY_SHARE,
+        probation: int = PROBATION,
+        max_faults: int = MAX_FAULTS,
         stop: Callable[[], bool] = lambda: False,
         say: Callable[[str], None] = lambda msg: print(f"animat: {msg}", file=sys.stderr),
+        warn: Callable[[str], None] | None = None,
+        on_quarantine: Callable[[str, str], None] = lambda worker_id, reason: None,
+        quarantined: dict[str, str] | None = None,
         on_close: Callable[[], None] = lambda: None,
         waiting: str | None = None,
         kinds: frozenset[str] | None = None,
@@ -103,26 +142,32 @@ class ZenohEvaluator:
         self.batch_size = batch_size
         self.timeout = timeout
         self.wait_workers = wait_workers
-        self.max_attempts = max_attempts
         self.stop = stop
         self.say = say
+        self.warn = warn or say
         self.on_close = on_close
-        self.kinds = kinds
         self.timeouts = timeouts or {}
         of_kind = "" if kinds is None else " or ".join(sorted(kinds)) + " "
         self.waiting = (
             waiting or f"no {of_kind}worker in namespace {namespace!r} yet: waiting for one to join"
         )
-        self.workers: dict[str, _Worker] = {}
+        self.table = WorkerTable(namespace, say, self.warn, on_quarantine, quarantined, max_faults, kinds)
+        self.verifier = Verifier(spec, self.table, verify_share, probation)
+        self._here = InProcessEvaluator(spec)
         self.served_by: list[str] = []
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
         self._ids = itertools.count()
-        self._ignored: set[str] = set()
+        self._charged: set[int] = set()
         self._said_waiting = -math.inf
         self._alive = session.liveliness().declare_subscriber(
             alive_pattern(namespace), self._on_alive, history=True
         )
+
+    @property
+    def workers(self) -> dict:
+        """The live workers by id."""
+        return self.table.alive
 
     # -- zenoh callbacks: events only ---------------------------------------------------------
 
@@ -131,46 +176,34 @@ class ZenohEvaluator:
 
     def _on_reply(self, qid: int) -> tuple[Callable, Callable]:
         def reply(r: zenoh.Reply) -> None:
+            replier = str(r.replier_id.zid) if r.replier_id is not None else None
             if r.ok is not None:
-                self._events.put(("ok", qid, r.ok.payload.to_bytes()))
+                self._events.put(("ok", qid, (r.ok.payload.to_bytes(), replier)))
             else:
-                message, retry = decode_error(r.err.payload.to_bytes())
-                self._events.put(("retry" if retry else "err", qid, message))
+                self._events.put(("err", qid, (r.err.payload.to_bytes(), replier)))
 
         def done() -> None:
             self._events.put(("done", qid, None))
 
         return reply, done
 
-    # -- worker pool ----------------------------------------------------------------------------
+    # -- worker table ---------------------------------------------------------------------------
 
-    def _worker_event(self, key: str, alive: bool, requeue: Callable[[_Query, str], None]) -> None:
-        try:
-            info = WorkerInfo.from_alive_key(self.namespace, key)
-        except ProtocolError as exc:
-            if key not in self._ignored:
-                self._ignored.add(key)
-                self.say(f"ignoring {exc}")
-            return
-        if alive:
-            if info.protocol != PROTOCOL_VERSION:
-                if key not in self._ignored:
-                    self._ignored.add(key)
-                    self.say(
-                        f"ignoring worker {info.worker_id}: protocol {info.protocol}, not {PROTOCOL_VERSION}"
-                    )
-                return
-            if self.kinds is not None and info.kind not in self.kinds:
-                return  # another kind's worker: this run never sends it work (coordinator.evaluation.routing)
-            self.workers.setdefault(info.worker_id, _Worker(info))
-            return
-        gone = self.workers.pop(info.worker_id, None)
-        if gone is not None:
-            if gone.inflight:
-                n = sum(len(self._queries[qid].indices) for qid in gone.inflight)
-                self.say(f"worker {info.worker_id} left with {n} candidates in flight: re-sending them")
+    def _worker_event(self, key: str, alive: bool, requeue: Callable[[_Query, str | None], None]) -> None:
+        gone = self.table.on_token(key, alive)
+        if gone is not None and gone.inflight:
+            n = sum(len(self._queries[qid].tasks) for qid in gone.inflight)
+            self.say(f"worker {gone.worker_id} left with {n} candidates in flight: re-sending them")
             for qid in sorted(gone.inflight):
-                requeue(self._queries.pop(qid), f"worker {info.worker_id} left during the evaluation")
+                requeue(self._queries.pop(qid), None)
+
+    def _recall_untrusted(self, requeue: Callable[[_Query, str | None], None]) -> None:
+        """Take back the queries of workers no longer believed (quarantined, or their id is doubled)."""
+        for wid, worker in self.table.alive.items():
+            if worker.inflight and not self.table.believed(wid):
+                for qid in sorted(worker.inflight):
+                    requeue(self._queries.pop(qid), None)
+                worker.inflight.clear()
 
     def pump(self, seconds: float = 0.0) -> None:
         """Take in worker joins and leaves for up to ``seconds`` (between generations too)."""
@@ -186,194 +219,272 @@ class ZenohEvaluator:
     # -- evaluation -----------------------------------------------------------------------------
 
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
-        n = len(rule_sets)
-        results: list[TrialResult | None] = [None] * n
-        served: list[str] = [""] * n
-        pending: deque[int] = deque(range(n))
-        failures: dict[int, list[tuple[str, str]]] = {i: [] for i in range(n)}
-        remaining = n
+        """Every candidate's result, from the workers (or this process), its sample verified.
+
+        Re-evaluations go to another worker (this process if there is none); the results of a
+        worker found wrong are all redone, and the sample is drawn again, until none is wrong.
+        """
+        tasks = [_Task(i) for i in range(len(rule_sets))]
+        self._run(tasks, rule_sets, seeds)
+        results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
+        by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
+        checked: set[int] = set()
+        while todo := self.verifier.to_check(results, by, seeds, checked):
+            checks = [_Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
+            self._run(checks, rule_sets, seeds)
+            wrong: set[str] = set()
+            for c in checks:
+                i = c.index
+                here = partial(self._in_process, rule_sets, seeds, i)
+                results[i], by[i], found = self.verifier.judge((results[i], by[i]), (c.result, c.by), here)
+                wrong |= found
+                checked.add(i)
+            redo = [_Task(i) for i, wid in enumerate(by) if wid in wrong]
+            if redo:
+                self.warn(
+                    f"re-evaluating {len(redo)} results of {', '.join(sorted(wrong))} of this generation"
+                )
+                self._run(redo, rule_sets, seeds)
+                for t in redo:
+                    results[t.index], by[t.index] = t.result, t.by  # type: ignore[call-overload]
+                    checked.discard(t.index)
+        self.served_by = by
+        return results
+
+    def _in_process(self, rule_sets: np.ndarray, seeds: np.ndarray, index: int) -> TrialResult:
+        """Candidate ``index`` evaluated in this process (with its trajectory)."""
+        return self._here.evaluate(rule_sets[[index]], seeds[[index]])[0]
+
+    def _run(self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray) -> None:
+        """Give every task a result: from the workers, or (where none may take it) from this process."""
+        pending: deque[_Task] = deque(tasks)
+        left = len(tasks)
         waiting_since: float | None = None
 
-        def requeue(q: _Query, error: str) -> None:
-            for i in q.indices:
-                if results[i] is None:
-                    failures[i].append((q.worker, error))
-                    if len(failures[i]) >= self.max_attempts:
-                        tries = "; ".join(f"{w}: {e}" for w, e in failures[i])
-                        raise EvaluationError(f"candidate {i} failed on every try ({tries})")
-                    pending.appendleft(i)
-
-        def finish(qid: int) -> _Query | None:
-            q = self._queries.pop(qid, None)
-            if q is not None and q.worker in self.workers:
-                self.workers[q.worker].inflight.discard(qid)
-            return q
+        def requeue(q: _Query, error: str | None) -> None:
+            """Send ``q``'s unfinished tasks again; ``error``: a failed try (None: not their fault)."""
+            for t in reversed(q.tasks):
+                if t.result is None:
+                    if error is not None:
+                        t.failures.append((q.worker, error, q.qid))
+                    pending.appendleft(t)
 
         try:
-            while remaining:
+            while left:
                 if self.stop():
                     raise Interrupted()
-                self._dispatch(pending, failures, rule_sets, seeds, n)
-                if not self.workers:
+                trusted = self.table.trusted()
+                left -= self._settle(pending, trusted, rule_sets, seeds)
+                self._dispatch(pending, trusted, rule_sets, seeds, len(tasks))
+                if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
                 else:
                     waiting_since = None
                 try:
-                    kind, key, data = self._events.get(timeout=0.1)
+                    kind, qid, data = self._events.get(timeout=0.1)
                 except queue.Empty:
                     continue
                 if kind == "alive":
-                    self._worker_event(key, data, requeue)
-                elif kind == "ok":
-                    q = finish(key)
-                    if q is None:
-                        continue  # late or duplicate: already re-sent or answered
-                    try:
-                        outcomes = decode_reply(data, len(q.indices))
-                    except ProtocolError as exc:
-                        requeue(q, f"bad reply: {exc}")
-                        continue
-                    for i, out in zip(q.indices, outcomes):
-                        if results[i] is not None:
-                            continue
-                        if not isinstance(out, str) and len(out.activity) != rule_sets.shape[1]:
-                            out = f"bad reply: activity of {len(out.activity)} rules for {rule_sets.shape[1]}"
-                        if isinstance(out, str):
-                            requeue(_Query(q.worker, [i]), out)
-                        else:
-                            results[i] = out
-                            served[i] = q.worker
-                            remaining -= 1
-                elif kind == "retry":  # not the candidates' fault: the worker is leaving
-                    q = finish(key)
-                    if q is not None:
-                        self.workers.pop(q.worker, None)
-                        pending.extendleft(i for i in reversed(q.indices) if results[i] is None)
-                elif kind in ("err", "done"):
-                    q = finish(key)
-                    if q is not None:
-                        requeue(q, data if kind == "err" else "query ended without a reply")
-        except BaseException:
+                    self._worker_event(qid, data, requeue)
+                else:
+                    left -= self._reply_event(kind, qid, data, requeue, pending, rule_sets, seeds)
+                self._recall_untrusted(requeue)
+        finally:
             for qid in list(self._queries):
-                finish(qid)
-            raise
-        self.served_by = served
-        return results  # type: ignore[return-value]
+                self._release(self._queries.pop(qid))
+
+    def _release(self, q: _Query) -> None:
+        worker = self.table.alive.get(q.worker)
+        if worker is not None:
+            worker.inflight.discard(q.qid)
+
+    def _reply_event(self, kind, qid, data, requeue, pending, rule_sets, seeds) -> int:
+        """Take in one reply event of query ``qid``; returns the number of tasks it finished."""
+        q = self._queries.get(qid)
+        if q is None:
+            return 0  # late: its tasks were already sent elsewhere or finished
+        if kind == "done":
+            del self._queries[qid]
+            if not q.answered:
+                self._release(q)
+                self._fault(q, NO_REPLY, "a query ended without a reply", requeue)
+            return 0
+        payload, replier = data
+        if q.answered:
+            if replier is not None and q.replier is not None and replier != q.replier:
+                self.table.duplicate(q.worker)
+                return -self._undo(q, pending)
+            return 0  # a second reply from the same session: ignored
+        q.answered, q.replier = True, replier
+        self._release(q)
+        if kind == "err":
+            message, retry = decode_error(payload)
+            message = _short(message)
+            if retry:  # not the candidates' fault: the worker is busy or leaving
+                self.table.rest(q.worker)
+                requeue(q, None)
+            elif payload == b"Timeout":  # zenoh's own error: no reply by the query's timeout
+                self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+                self._charged.add(q.qid)
+                requeue(q, f"no reply within {q.timeout:g} s")
+            else:
+                requeue(q, message)
+            return 0
+        self.table.answered(q.worker)
+        try:
+            outcomes = decode_reply(payload, len(q.tasks))
+            for t, out in zip(q.tasks, outcomes):
+                wrong = None if isinstance(out, str) else self._implausible(out, t, rule_sets, seeds)
+                if wrong:
+                    raise ProtocolError(wrong)
+        except ProtocolError as exc:
+            self._fault(q, "bad reply", f"bad reply: {_short(str(exc))}", requeue)
+            return 0
+        finished = 0
+        for t, out in zip(q.tasks, outcomes):
+            if t.result is not None:
+                continue
+            if isinstance(out, str):
+                requeue(_Query(qid, q.worker, [t], q.timeout), _short(out))
+            else:
+                self._finish(t, out, q.worker, qid)
+                finished += 1
+        return finished
+
+    def _fault(self, q: _Query, kind: str, message: str, requeue) -> None:
+        """Charge ``q``'s worker a fault now (not again when others evaluate its candidates)."""
+        self._charged.add(q.qid)
+        self.table.fault(q.worker, kind, message)
+        requeue(q, message)
+
+    def _implausible(
+        self, out: TrialResult, t: _Task, rule_sets: np.ndarray, seeds: np.ndarray
+    ) -> str | None:
+        if out.seed != seeds[t.index]:
+            return f"seed {out.seed} for {seeds[t.index]}"
+        return plausibility_error(out, self.spec, rule_sets.shape[1])
+
+    def _undo(self, q: _Query, pending: deque[_Task]) -> int:
+        """Take back the results query ``q`` gave (its worker's id turned out doubled)."""
+        undone = 0
+        for t in q.tasks:
+            if t.query == q.qid and t.result is not None:
+                t.result = t.by = t.query = None
+                pending.appendleft(t)
+                undone += 1
+        return undone
+
+    def _finish(self, t: _Task, result: TrialResult, by: str, qid: int | None) -> None:
+        """``t``'s result; the workers that erred on it are charged a fault (once per query)."""
+        t.result, t.by, t.query = result, by, qid
+        for wid, error, failed in t.failures:
+            if wid != by and failed not in self._charged:
+                self._charged.add(failed)
+                self.table.fault(wid, "error", f"erred on a candidate {by} evaluated: {error}")
+
+    def _settle(
+        self, pending: deque[_Task], trusted: list[str], rule_sets: np.ndarray, seeds: np.ndarray
+    ) -> int:
+        """Evaluate here the tasks no trusted worker may take: checks with no other worker, and
+        candidates that failed on every trusted worker (if they fail here too, the run fails)."""
+        orphans = [
+            t
+            for t in pending
+            if (t.avoid or t.failures) and not any(t.may_run_on(w, self.table.kinds[w]) for w in trusted)
+        ]
+        for t in orphans:
+            pending.remove(t)
+            try:
+                result = self._in_process(rule_sets, seeds, t.index)
+            except ValueError as exc:
+                tries = "; ".join(f"{w}: {e}" for w, e, _ in t.failures)
+                raise EvaluationError(
+                    f"candidate {t.index} failed on every worker and in this process ({tries}; here: {exc})"
+                ) from None
+            self._finish(t, result, IN_PROCESS, None)
+        return len(orphans)
 
     def _no_workers(self, since: float) -> None:
         now = time.monotonic()
         if now - since >= 2.0 and now - self._said_waiting >= 30.0:
             self._said_waiting = now
             bound = "" if self.wait_workers is not None else "; --wait-workers S stops waiting after S s"
-            self.say(f"{self.waiting} ({zenoh_config.waited(now - since)} so far{bound})")
+            untrusted = ", ".join(sorted(self.table.alive))
+            waiting = (
+                f"no worker to trust ({untrusted}: quarantined or id doubled): waiting for one to join"
+                if untrusted
+                else self.waiting
+            )
+            self.say(f"{waiting} ({zenoh_config.waited(now - since)} so far{bound})")
         waited = now - since
         if self.wait_workers is not None and waited > self.wait_workers:
-            raise EvaluationError(f"no worker joined within {self.wait_workers:g} s")
+            quarantined = "; ".join(f"{w}: {r}" for w, r in sorted(self.table.quarantined.items()))
+            raise EvaluationError(
+                f"no worker joined within {self.wait_workers:g} s"
+                + (f" (quarantined: {quarantined})" if quarantined else "")
+            )
 
-    def _dispatch(self, pending, failures, rule_sets, seeds, n) -> None:
-        if not pending or not self.workers:
+    def _dispatch(self, pending, trusted, rule_sets, seeds, n) -> None:
+        if not pending or not trusted:
             return
-        for wid in sorted(self.workers):
-            worker = self.workers[wid]
+        for wid in trusted:
+            worker = self.table.alive[wid]
             while pending and len(worker.inflight) < self.max_inflight:
-                fair = max(1, math.ceil(n / (self.max_inflight * len(self.workers))))
+                fair = max(1, math.ceil(n / (self.max_inflight * len(trusted))))
                 size = min(self.batch_size or worker.info.capacity, worker.info.capacity, fair)
-                batch = self._take(pending, failures, wid, size)
+                batch = self._take(pending, wid, size)
                 if not batch:
                     break
-                self._send(worker, batch, rule_sets, seeds)
+                self._send(wid, batch, rule_sets, seeds)
 
-    def _take(self, pending: deque, failures: dict, wid: str, size: int) -> list[int]:
-        """Up to ``size`` pending candidates for worker ``wid``.
-
-        A candidate that failed on ``wid`` goes elsewhere while some live worker has not failed it;
-        once every live worker has, any may retry it (until max_attempts).
-        """
-        batch = []
-        for i in list(pending):
+    def _take(self, pending: deque[_Task], wid: str, size: int) -> list[_Task]:
+        """Up to ``size`` pending tasks ``wid`` may run, all asking for trajectories or none."""
+        batch: list[_Task] = []
+        for t in list(pending):
             if len(batch) == size:
                 break
-            failed_on = {w for w, _ in failures[i]}
-            if wid not in failed_on or failed_on >= self.workers.keys():
-                batch.append(i)
-                pending.remove(i)
+            if t.may_run_on(wid, self.table.kinds[wid]) and (
+                not batch or t.trajectory == batch[0].trajectory
+            ):
+                batch.append(t)
+                pending.remove(t)
         return batch
 
-    def _send(self, worker: _Worker, batch: list[int], rule_sets: np.ndarray, seeds: np.ndarray) -> None:
+    def _send(self, wid: str, batch: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray) -> None:
+        worker = self.table.alive[wid]
         qid = next(self._ids)
         s = self.spec
+        indices = [t.index for t in batch]
+        kind = worker.info.kind
+        timeout = self.timeout or self.timeouts.get(kind) or default_timeout(kind, len(batch), s)
         payload = encode_request(
             Request(
-                rule_sets=rule_sets[batch],
-                seeds=seeds[batch],
+                rule_sets=rule_sets[indices],
+                seeds=seeds[indices],
                 maze=s.maze,
                 start=s.start or s.maze.default_start,
                 robot=s.robot,
                 fuzzy=s.fuzzy,
                 max_steps=s.max_steps,
                 blame_window=s.blame_window,
+                trajectories=batch[0].trajectory or kind != "sim",
+                timeout=timeout,  # the worker abandons what nobody waits for any more
                 request_id=str(qid),
             )
         )
-        self._queries[qid] = _Query(worker.info.worker_id, batch)
+        self._queries[qid] = _Query(qid, wid, batch, timeout)
         worker.inflight.add(qid)
-        kind = worker.info.kind
-        timeout = self.timeout or self.timeouts.get(kind) or default_timeout(kind, len(batch), s)
         reply, done = self._on_reply(qid)
         self.session.get(
-            eval_key(self.namespace, worker.info.worker_id),
+            eval_key(self.namespace, wid),
             zenoh.handlers.Callback(reply, done),
             payload=payload,
             timeout=timeout,
+            target=zenoh.QueryTarget.ALL,  # every session answering as wid replies: a doubled id shows
+            consolidation=zenoh.ConsolidationMode.NONE,
         )
 
     def close(self) -> None:
         self._alive.undeclare()
         self.on_close()
-
-
-class RunPublisher:
-    """Publishes a run's generation records and status for monitors, and answers history queries.
-
-    Keys: ``NS/run/ID/generation`` (each record, JSON), ``NS/run/ID/status`` (JSON
-    {"run", "state": running | finished | stopped | failed, ...}; the end states carry
-    every record too, for a monitor that missed some and can no longer ask), the
-    queryable ``NS/run/ID/history`` (a JSON list of every record so far), and the
-    liveliness token ``NS/run/ID/alive`` (gone when the coordinator is, however it ends).
-    Puts block rather than drop under congestion: they are few and monitors rely on them.
-    """
-
-    def __init__(self, session: zenoh.Session, namespace: str, run_id: str, about: dict) -> None:
-        self.session = session
-        self.run_id = run_id
-        self.records: list[dict] = []
-        self.about = {"run": run_id, **about}
-        self._keys = {k: run_key(namespace, run_id, k) for k in ("generation", "status", "history", "alive")}
-        self._history = session.declare_queryable(self._keys["history"], self._reply_history)
-        self._token = session.liveliness().declare_token(self._keys["alive"])
-        self.status("running")
-
-    def _reply_history(self, query: zenoh.Query) -> None:
-        with query:
-            query.reply(query.key_expr, json.dumps({**self.about, "records": self.records}).encode())
-
-    def _put(self, what: str, doc: dict) -> None:
-        self.session.put(
-            self._keys[what], json.dumps(doc).encode(), congestion_control=zenoh.CongestionControl.BLOCK
-        )
-
-    def record(self, record: dict) -> None:
-        self.records.append(record)
-        self._put("generation", {"run": self.run_id, **record})
-
-    def status(self, state: str, **extra: object) -> None:
-        """Publish the run's state; an end state (not ``running``) carries the records as well."""
-        doc = {**self.about, "state": state, **extra}
-        if state != "running":
-            doc["records"] = self.records
-        self._put("status", doc)
-
-    def close(self) -> None:
-        self._history.undeclare()
-        self._token.undeclare()

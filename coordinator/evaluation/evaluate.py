@@ -17,7 +17,7 @@ import numpy as np
 from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
-from shared.sim import Robot, TrialResult, run_trials
+from shared.sim import ADEQUATE_FRACTION, Robot, TrialResult, run_trials
 
 
 class Interrupted(Exception):
@@ -26,8 +26,11 @@ class Interrupted(Exception):
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """The fixed part of every trial of a run: where, from where, with what robot and FLS;
-    blame_window: steps before a collision whose taking-part rules are blamed."""
+    """The fixed part of every trial of a run: where, from where, with what robot and FLS.
+
+    blame_window: steps before a collision whose taking-part rules are blamed; adequate_fraction:
+    of the maze's diagonal, for an adequate trial (the run keeps the first).
+    """
 
     maze: Maze
     start: str | None
@@ -35,6 +38,7 @@ class TrialSpec:
     fuzzy: FuzzySystem
     max_steps: int
     blame_window: int = BLAME_WINDOW
+    adequate_fraction: float = ADEQUATE_FRACTION
 
 
 class Evaluator(Protocol):

@@ -24,8 +24,9 @@ import zenoh
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import TrialSpec
-from shared import zenoh_config
-from shared.protocol import DEFAULT_NAMESPACE, WorkerInfo, alive_pattern, info_key
+from coordinator.evaluation.verify import VERIFY_SHARE
+from shared import secure, zenoh_config
+from shared.protocol import DEFAULT_NAMESPACE, WorkerInfo, alive_pattern, info_key, run_key
 
 
 def free_loopback_port() -> int:
@@ -76,6 +77,22 @@ def stop_processes(processes: list[subprocess.Popen], grace: float = 10.0) -> No
             p.wait()
 
 
+def add_router_arguments(p: argparse.ArgumentParser) -> None:
+    """``animat router``'s flags."""
+    p.add_argument(
+        "--secure",
+        metavar="DIR",
+        help="mutual TLS and access control with the certificates deploy/make-certs made in DIR",
+    )
+    p.add_argument(
+        "--namespace",
+        default=DEFAULT_NAMESPACE,
+        help="with --secure: the key prefix it guards (default animat)",
+    )
+    default = f"{zenoh_config.LOCAL_ROUTER}; tls/127.0.0.1:7447 with --secure"
+    zenoh_config.add_arguments(p, mode=False, listen_default=default)
+
+
 def add_pool_arguments(p: argparse.ArgumentParser) -> None:
     """The flags that choose where trials run: in-process, local workers, or a zenoh network."""
     p.add_argument("--in-process", action="store_true", help="evaluate inside this process (no zenoh)")
@@ -97,6 +114,14 @@ def add_pool_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--batch-size", type=int, help="candidates per query (default: the worker's capacity)")
     p.add_argument("--timeout", type=float, metavar="S", help="seconds per query (default: by worker kind)")
+    p.add_argument(
+        "--verify-share",
+        type=float,
+        default=VERIFY_SHARE,
+        metavar="F",
+        help="share of results re-evaluated at random to check the workers, besides each generation's "
+        f"best (default {VERIFY_SHARE})",
+    )
     routing.add_arguments(p)
     zenoh_config.add_arguments(p)
 
@@ -145,10 +170,16 @@ class WorkerPool:
         return False
 
     def evaluator(
-        self, spec: TrialSpec, evaluate_on: str = "sim", on_close=lambda: None, max_inflight: int = 2
+        self,
+        spec: TrialSpec,
+        evaluate_on: str = "sim",
+        on_close=lambda: None,
+        max_inflight: int = 2,
+        **options,
     ) -> ZenohEvaluator:
         """An evaluator of ``spec``'s trials on this pool's workers of kind ``evaluate_on`` (sim, robot,
-        or any), with at most ``max_inflight`` queries at each worker; closing it leaves the pool open."""
+        or any), with at most ``max_inflight`` queries at each worker; closing it leaves the pool open.
+        options: more keyword arguments of :class:`ZenohEvaluator` (quarantine records)."""
         args = self.args
         return ZenohEvaluator(
             self.session,
@@ -164,6 +195,8 @@ class WorkerPool:
             waiting=self.waiting,
             kinds=routing.kinds_for(evaluate_on),
             timeouts=routing.timeouts_from(args),
+            verify_share=args.verify_share,
+            **options,
         )
 
     def close(self) -> None:
@@ -178,21 +211,23 @@ def start_zenoh_evaluator(
     say,
     evaluate_on: str = "sim",
     reachable=None,
+    **options,
 ) -> ZenohEvaluator:
     """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network.
 
     It sends work only to workers of the kind ``evaluate_on`` (sim, robot, or any).
     ``reachable``, if given, is called with :func:`shared.zenoh_config.reachable_at` once the
-    session is open.
+    session is open. options: more keyword arguments of :class:`ZenohEvaluator`.
     """
     pool = WorkerPool(args, stop, say)
     if reachable is not None:
         reachable(pool.reachable)
-    return pool.evaluator(spec, evaluate_on, on_close=pool.close)
+    return pool.evaluator(spec, evaluate_on, on_close=pool.close, **options)
 
 
 def list_workers(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> list[dict]:
-    """The workers alive now, with what each says of itself (evaluations served, busy)."""
+    """The workers alive now, with what each says of itself (evaluations served, busy) and
+    ``quarantined``: {run: reason} of the live runs that quarantined it."""
     workers = []
     for reply in session.liveliness().get(alive_pattern(namespace), timeout=timeout):
         if reply.ok is None:
@@ -205,13 +240,36 @@ def list_workers(session: zenoh.Session, namespace: str, timeout: float = 2.0) -
         for r in session.get(info_key(namespace, info.worker_id), timeout=timeout):
             if r.ok is not None:
                 status = msgpack.unpackb(r.ok.payload.to_bytes(), raw=False)
-        workers.append({**info.__dict__, **status})
+        workers.append({**info.__dict__, **status, "quarantined": {}})
+    for run, quarantined in _quarantines(session, namespace, timeout).items():
+        for w in workers:
+            if w["worker_id"] in quarantined:
+                w["quarantined"][run] = quarantined[w["worker_id"]]
     return sorted(workers, key=lambda w: w["worker_id"])
 
 
+def _quarantines(session: zenoh.Session, namespace: str, timeout: float) -> dict[str, dict[str, str]]:
+    """Per live run, the workers it quarantined (from its history queryable): run -> {worker: reason}."""
+    found = {}
+    for reply in session.get(run_key(namespace, "*", "history"), timeout=timeout):
+        try:
+            doc = json.loads(reply.ok.payload.to_bytes())
+            found[str(doc["run"])] = {str(w): str(r) for w, r in dict(doc.get("quarantined", {})).items()}
+        except (AttributeError, ValueError, KeyError, TypeError):
+            continue  # an error reply or a foreign payload
+    return found
+
+
 def run_router(args: argparse.Namespace) -> int:
-    """A zenoh router (a Python session in router mode) until SIGINT/SIGTERM."""
-    listen = args.listen or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"])
+    """A zenoh router (a Python session in router mode) until SIGINT/SIGTERM.
+
+    With ``--secure DIR`` (shared.secure): TLS only, a client certificate of DIR's CA required,
+    and access control by role for ``--namespace``.
+    """
+    if args.tls:
+        raise ValueError("--tls is for clients; the router takes --secure DIR")
+    default = "tls/127.0.0.1:7447" if args.secure else "tcp/127.0.0.1:7447"
+    listen = args.listen or ([] if args.zenoh_config else [default])
     config = zenoh_config.build_config(
         "router",
         connect=args.connect,
@@ -221,10 +279,18 @@ def run_router(args: argparse.Namespace) -> int:
         extra=args.cfg,
     )
     listen = listen or json.loads(config.get_json("listen/endpoints"))
+    secured = ""
+    if args.secure:
+        plain = [e for e in listen if not e.startswith("tls/")]
+        if plain:
+            raise ValueError(f"--secure: listen on tls/ endpoints only, not {', '.join(plain)}")
+        names = secure.insert_router_security(config, args.secure, args.namespace)
+        counts = ", ".join(f"{len(v)} {role}" for role, v in names.items())
+        secured = f" (mutual TLS, access control for namespace {args.namespace}: {counts})"
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     with zenoh_config.open_session(config, wait=0, what="router"):
-        print(f"animat router listening on {', '.join(listen)}", flush=True)
+        print(f"animat router listening on {', '.join(listen)}{secured}", flush=True)
         stop.wait()
     return 0

@@ -13,14 +13,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from coordinator.engines.operators import trial_seeds
 from coordinator.evaluation.evaluate import Evaluator, TrialSpec
 from coordinator.runs import config as run_config
 from coordinator.runs.config import ENGINES, RunConfig
 from coordinator.runs.rundir import RunDirectory
-from shared.sim import TrialResult, is_adequate
+from shared.sim import TrialResult, best_index, is_adequate
 
 
 @dataclass
@@ -44,13 +42,15 @@ class Outcome:
 
 
 def trial_spec(config: RunConfig) -> TrialSpec:
+    t = config.trial
     return TrialSpec(
         config.maze,
         config.run.start,
         config.robot,
         config.fuzzy,
-        config.trial.max_steps,
-        config.trial.blame_window,
+        t.max_steps,
+        t.blame_window,
+        t.adequate_fraction,
     )
 
 
@@ -64,7 +64,7 @@ def generation_record(
 ) -> dict:
     """One line of generations.jsonl. Fitness is D in m; times in s."""
     fitness = [r.fitness for r in results]
-    best = int(np.argmax(fitness))
+    best = best_index(results)
     return {
         "generation": generation,
         "evaluations": evaluations,
@@ -142,7 +142,7 @@ def evolve(
         record = generation_record(
             generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"]
         )
-        best = int(np.argmax([r.fitness for r in results]))
+        best = best_index(results)
         meta = {"generation": generation, "algorithm": settings.algorithm, "maze": config.maze.name}
         run_dir.save_rule_set(f"generations/{generation:04d}", candidates[best], results[best], **meta)
         if results[best].fitness > totals["best_fitness"]:
@@ -150,7 +150,7 @@ def evolve(
             run_dir.save_rule_set("best", candidates[best], results[best], **meta)
         if any(adequate) and totals["first_adequate"] is None:
             totals["first_adequate"] = generation
-            first = max((i for i in range(len(results)) if adequate[i]), key=lambda i: results[i].fitness)
+            first = best_index(results, adequate)
             run_dir.save_rule_set("adequate", candidates[first], results[first], **meta)
         run_dir.append_record(record)
         run_dir.write_checkpoint({"engine": engine.state(), "totals": totals})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -42,11 +43,18 @@ class GenerationProgress:
             + ("  adequate" if record["adequate"] else "")
         )
         if self.as_json:
-            print(json.dumps(record), flush=True)
+            print(json.dumps(record, allow_nan=False), flush=True)
         else:
             self.console.print(line, highlight=False)
         self.bar.update(self.task, advance=1, description=f"best {record['best']:.3f}  {rate:.0f} evals/s")
 
     def say(self, message: str) -> None:
         """A line for the user (on stderr, suppressed by --quiet)."""
-        self.console.print(message, highlight=False)
+        self.console.print(message, highlight=False, markup=False)
+
+    def warn(self, message: str) -> None:
+        """A line the user must see even with --quiet (e.g. a quarantined worker), on stderr."""
+        if self.console.quiet:
+            print(f"animat: {message}", file=sys.stderr, flush=True)
+        else:
+            self.say(message)

@@ -9,6 +9,8 @@ Layout::
     adequate.json, adequate.npy   the first adequate rule set (if one was found) and its trajectory
     generations/NNNN.json, NNNN.npy   the best rule set of generation NNNN and its trajectory
     checkpoint.msgpack   engine and run state after the last finished generation
+    quarantine.jsonl     workers quarantined in the run: {"worker", "reason", "generation", "time"} (Unix s);
+                         kept on resume
     validation.jsonl     with [run] validate_on: one JSON record per validation on a robot
                          (coordinator/evaluation/validate.py); kept on resume
     .lock                locked (lockf) by the process running the run, so no two run it at once
@@ -29,6 +31,7 @@ import fcntl
 import io
 import json
 import os
+import time
 from pathlib import Path
 
 import msgpack
@@ -92,7 +95,7 @@ def _read_log(path: Path) -> list[dict]:
 def _append_log(path: Path, record: dict) -> None:
     """Append one JSON line to ``path`` and fsync it."""
     with open(path, "a") as f:
-        f.write(json.dumps(record) + "\n")
+        f.write(json.dumps(record, allow_nan=False) + "\n")
         f.flush()
         os.fsync(f.fileno())
 
@@ -203,8 +206,11 @@ class RunDirectory:
         for stale in [*self.path.glob("*.json"), *self.path.glob("*.npy"), *self.path.glob("generations/*")]:
             stale.unlink()  # what a start that failed before its first record left
         self.validation_path.unlink(missing_ok=True)
+        self.quarantine_path.unlink(missing_ok=True)
         (self.path / "generations").mkdir(parents=True, exist_ok=True)
-        atomic_write(self.path / "config.json", (json.dumps(config, indent=1) + "\n").encode())
+        atomic_write(
+            self.path / "config.json", (json.dumps(config, indent=1, allow_nan=False) + "\n").encode()
+        )
         self.generations_path.write_text("")
 
     def config(self) -> dict:
@@ -220,6 +226,19 @@ class RunDirectory:
     def append_record(self, record: dict) -> None:
         _append_log(self.generations_path, record)
 
+    @property
+    def quarantine_path(self) -> Path:
+        return self.path / "quarantine.jsonl"
+
+    def append_quarantine(self, worker_id: str, reason: str, generation: int) -> None:
+        """Record that ``worker_id`` gets no more work in this run (kept across resumes)."""
+        doc = {"worker": worker_id, "reason": reason, "generation": generation, "time": time.time()}
+        _append_log(self.quarantine_path, doc)
+
+    def quarantined(self) -> dict[str, str]:
+        """The workers quarantined so far in this run: id -> reason."""
+        return {q["worker"]: q["reason"] for q in _read_log(self.quarantine_path)}
+
     def validations(self) -> list[dict]:
         """The validation records written so far (validation.jsonl; none if the run validates nothing)."""
         return _read_log(self.validation_path)
@@ -230,7 +249,9 @@ class RunDirectory:
     def keep_records_before(self, generation: int) -> None:
         """Drop records of generations >= ``generation`` (written after the last checkpoint)."""
         kept = [r for r in self.records() if r["generation"] < generation]
-        atomic_write(self.generations_path, "".join(json.dumps(r) + "\n" for r in kept).encode())
+        atomic_write(
+            self.generations_path, "".join(json.dumps(r, allow_nan=False) + "\n" for r in kept).encode()
+        )
 
     def save_rule_set(self, stem: str, rules: np.ndarray, result: TrialResult, **meta: object) -> None:
         """``stem``.json (rules + trial summary) and its trajectory as a .npy beside it."""
@@ -240,7 +261,7 @@ class RunDirectory:
             **meta,
             "trial": trial_summary(result),
         }
-        atomic_write(self.path / f"{stem}.json", (json.dumps(doc) + "\n").encode())
+        atomic_write(self.path / f"{stem}.json", (json.dumps(doc, allow_nan=False) + "\n").encode())
         trajectory_name = "best_trajectory.npy" if stem == "best" else f"{stem}.npy"
         atomic_write(self.path / trajectory_name, _npy_bytes(result.trajectory))
 

@@ -1,0 +1,192 @@
+"""The workers a run knows, whether each is trusted with work, and the faults held against it.
+
+A worker is known by its id and is alive while a liveliness token announces it.
+It gets work only while it is *trusted*: announced under one key only (an id
+announced twice, or answering one query from two sessions, is trusted under
+neither announcement until one leaves), not quarantined, and not resting after
+a retryable ("busy", "shutting down") reply.
+
+Faults (docs/protocol.md §7): a reply that is malformed, has the wrong count or
+implausible values; an error on candidates that another worker (or this
+process) then evaluates; a query that ended without a reply. After
+``max_faults`` faults, a query that timed out, or a result that verification
+found wrong, the worker is quarantined: it gets no more work in the run, and
+the quarantine is said and recorded (``on_quarantine``). Faults and quarantines
+outlive a worker's leaving and rejoining, except "no reply" faults: a worker
+that left explains its silence (a crash, a restarted router).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from shared.protocol import PROTOCOL_VERSION, ProtocolError, WorkerInfo
+
+MAX_FAULTS = 3
+"""Faults after which a worker gets no more work in the run."""
+
+NO_REPLY = "no reply"
+"""The fault kind forgiven when the worker leaves."""
+
+
+@dataclass
+class Worker:
+    """A live worker: the tokens announcing its id (key -> what it says), its queries in flight."""
+
+    worker_id: str
+    keys: dict[str, WorkerInfo]
+    inflight: set[int] = field(default_factory=set)
+    duplicated: bool = False
+    rest_until: float = 0.0
+    rests: int = 0
+
+    @property
+    def info(self) -> WorkerInfo:
+        return next(iter(self.keys.values()))
+
+
+class WorkerTable:
+    """Live workers by id, and every worker's faults and quarantine for the run.
+
+    kinds: the worker kinds the run uses (None: every kind); others' tokens are passed over.
+    """
+
+    def __init__(
+        self,
+        namespace: str,
+        say: Callable[[str], None],
+        warn: Callable[[str], None],
+        on_quarantine: Callable[[str, str], None] = lambda worker_id, reason: None,
+        quarantined: dict[str, str] | None = None,
+        max_faults: int = MAX_FAULTS,
+        kinds: frozenset[str] | None = None,
+    ) -> None:
+        self.namespace = namespace
+        self.accepted_kinds = kinds
+        self.say = say
+        self.warn = warn
+        self.on_quarantine = on_quarantine
+        self.max_faults = max_faults
+        self.alive: dict[str, Worker] = {}
+        self.quarantined: dict[str, str] = dict(quarantined or {})
+        self.faults: dict[str, list[tuple[str, str]]] = {}
+        self.confirmed: dict[str, int] = {}
+        self.kinds: dict[str, str] = {}
+        self._ignored: set[str] = set()
+
+    def on_token(self, key: str, alive: bool) -> Worker | None:
+        """A liveliness sample (PUT: ``alive``); returns the worker if it just left with queries out.
+
+        A key that is not a worker token of this protocol version is ignored, with one notice.
+        """
+        try:
+            info = WorkerInfo.from_alive_key(self.namespace, key)
+        except ProtocolError as exc:
+            self._ignore(key, f"ignoring {exc}")
+            return None
+        if not alive:
+            return self.withdraw(key, info)
+        if self.accepted_kinds is not None and info.kind not in self.accepted_kinds:
+            return (
+                None  # another kind's worker: this run never sends it work (coordinator.evaluation.routing)
+            )
+        if info.protocol != PROTOCOL_VERSION:
+            self._ignore(
+                key, f"ignoring worker {info.worker_id}: protocol {info.protocol}, not {PROTOCOL_VERSION}"
+            )
+        else:
+            self.announce(key, info)
+        return None
+
+    def _ignore(self, key: str, notice: str) -> None:
+        if key not in self._ignored:
+            self._ignored.add(key)
+            self.say(notice)
+
+    def believed(self, wid: str) -> bool:
+        """Whether ``wid`` is alive, announced once, answers from one session and is not quarantined."""
+        w = self.alive.get(wid)
+        return w is not None and wid not in self.quarantined and len(w.keys) == 1 and not w.duplicated
+
+    def trusted(self) -> list[str]:
+        """Ids of the workers that may get work now (believed, not resting), sorted."""
+        now = time.monotonic()
+        return sorted(wid for wid, w in self.alive.items() if self.believed(wid) and w.rest_until <= now)
+
+    def usable(self) -> bool:
+        """Whether some live worker is believed (trusted now, or after its rest)."""
+        return any(self.believed(wid) for wid in self.alive)
+
+    def announce(self, key: str, info: WorkerInfo) -> None:
+        """A token appeared; a second one for a live id makes that id untrusted."""
+        wid = info.worker_id
+        self.kinds[wid] = info.kind
+        worker = self.alive.get(wid)
+        if worker is None:
+            self.alive[wid] = Worker(wid, {key: info})
+        elif key not in worker.keys:
+            worker.keys[key] = info
+            keys = ", ".join(sorted(worker.keys))
+            self.warn(f"worker id {wid} is announced twice ({keys}): trusting neither until one leaves")
+
+    def withdraw(self, key: str, info: WorkerInfo) -> Worker | None:
+        """A token went; returns the worker if that made it gone or untrusted, so its queries go elsewhere."""
+        wid = info.worker_id
+        worker = self.alive.get(wid)
+        if worker is None or key not in worker.keys:
+            return None
+        del worker.keys[key]
+        self.faults[wid] = [f for f in self.faults.get(wid, []) if f[0] != NO_REPLY]
+        if worker.keys:
+            if len(worker.keys) == 1:
+                worker.duplicated = False
+                self.confirmed[wid] = 0
+                self.warn(f"worker id {wid} is announced once again: trusting {next(iter(worker.keys))}")
+            return None
+        del self.alive[wid]
+        return worker
+
+    def duplicate(self, wid: str) -> None:
+        """Two sessions answered one query to ``wid``: trust neither until its token goes."""
+        worker = self.alive.get(wid)
+        if worker is not None and not worker.duplicated:
+            worker.duplicated = True
+            self.warn(f"two sessions answer as worker {wid}: trusting neither until one leaves")
+
+    def rest(self, wid: str) -> None:
+        """A retryable reply: no work for a while (0.5 s, doubling with each in a row, at most 5 s)."""
+        worker = self.alive.get(wid)
+        if worker is not None:
+            worker.rest_until = time.monotonic() + min(5.0, 0.5 * 2**worker.rests)
+            worker.rests += 1
+
+    def answered(self, wid: str) -> None:
+        worker = self.alive.get(wid)
+        if worker is not None:
+            worker.rests = 0
+
+    def fault(self, wid: str, kind: str, message: str) -> bool:
+        """Count a fault; returns True if it quarantined the worker."""
+        faults = self.faults.setdefault(wid, [])
+        faults.append((kind, message))
+        if len(faults) >= self.max_faults and wid not in self.quarantined:
+            self.quarantine(wid, f"{len(faults)} faults ({'; '.join(m for _, m in faults)})")
+            return True
+        return False
+
+    def quarantine(self, wid: str, reason: str) -> None:
+        """No more work for ``wid`` in this run; said on stderr and recorded."""
+        if wid in self.quarantined:
+            return
+        self.quarantined[wid] = reason
+        self.warn(f"worker {wid} quarantined for this run: {reason}")
+        self.on_quarantine(wid, reason)
+
+    def on_probation(self, wid: str, probation: int) -> bool:
+        return self.confirmed.get(wid, 0) < probation
+
+    def confirm(self, wid: str) -> None:
+        """A result of ``wid`` was confirmed by another worker or this process."""
+        self.confirmed[wid] = self.confirmed.get(wid, 0) + 1

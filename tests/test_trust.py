@@ -1,0 +1,185 @@
+"""A pool that a lying, broken or silent worker cannot corrupt or stall: real processes on loopback."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
+from coordinator.evaluation.evaluate import TrialSpec
+from coordinator.evaluation.launch import stop_processes
+from coordinator.evaluation.publish import RunPublisher
+from shared.fuzzy import FuzzySystem
+from shared.maze import Maze
+from shared.protocol import PROTOCOL_VERSION
+from shared.rules import random_rule_set
+from shared.sim import Robot
+from tests.conftest import wait_for_workers
+from tests.helpers import animat, fitness_columns, rest_of_output, spawn
+
+pytestmark = pytest.mark.slow
+
+PITT1 = [
+    "--algorithm",
+    "pitt1",
+    "--maze",
+    "warehouse",
+    "--start",
+    "open",
+    "--seed",
+    "11",
+    "--generations",
+    "4",
+]
+
+
+@pytest.fixture
+def rogues(router, namespace):
+    """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour)``."""
+    started: list[subprocess.Popen] = []
+
+    def start(worker_id: str, behaviour: str) -> subprocess.Popen:
+        command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
+        started.append(
+            subprocess.Popen(
+                [sys.executable, *command, "--id", worker_id, "--behaviour", behaviour],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        return started[-1]
+
+    yield start
+    stop_processes(started)
+
+
+def strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def run(tmp_path, name, *args, check=True):
+    return animat("evolve", *PITT1, "--quiet", "--out", tmp_path / name, *args, check=check, timeout=240)
+
+
+def test_lying_and_nan_workers_are_quarantined_and_the_run_equals_in_process(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    workers(2)
+    rogues("liar", "lie")
+    rogues("nan", "nan")
+    wait_for_workers(session, namespace, 4)
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    for name in ("best.json", "generations/0003.json"):
+        zenoh_doc, local_doc = (strict_json((tmp_path / d / name).read_text()) for d in ("zenoh", "local"))
+        assert zenoh_doc["trial"] == local_doc["trial"]
+    best = (np.load(tmp_path / d / "best_trajectory.npy") for d in ("zenoh", "local"))
+    np.testing.assert_array_equal(*best)
+    assert "worker liar quarantined for this run: its result for a candidate differs" in proc.stderr
+    assert "worker nan quarantined for this run: 3 faults (bad reply: non-finite fitness nan" in proc.stderr
+    quarantined = [
+        strict_json(line) for line in (tmp_path / "zenoh" / "quarantine.jsonl").read_text().splitlines()
+    ]
+    assert sorted(q["worker"] for q in quarantined) == ["liar", "nan"]
+    for path in (tmp_path / "zenoh").rglob("*.json*"):  # standard JSON only (no NaN, Infinity)
+        for line in path.read_text().splitlines() if path.suffix == ".jsonl" else [path.read_text()]:
+            strict_json(line)
+
+
+def test_silent_worker_is_dropped_after_its_first_timeout(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    workers(1)
+    rogues("silent", "silent")
+    wait_for_workers(session, namespace, 2)
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "4", "--json")
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    assert proc.stderr.count("worker silent quarantined for this run: no reply within 4 s") == 1
+    times = [json.loads(line)["wall_time"] for line in proc.stdout.splitlines()]
+    assert times[0] >= 4 and max(times[1:]) < 2, times  # one stall, then normal generations
+
+
+def test_bogus_tokens_do_not_abort_a_run(tmp_path, router, namespace, workers, session):
+    tokens = [
+        session.liveliness().declare_token(f"{namespace}/alive/worker/bogus{i}/sim/16/{PROTOCOL_VERSION}/x")
+        for i in range(3)
+    ]
+    workers(1)
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    for i in range(3):
+        assert (
+            f"worker bogus{i} quarantined for this run: 3 faults (a query ended without a reply"
+            in proc.stderr
+        )
+    for token in tokens:
+        token.undeclare()
+
+
+def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves(
+    tmp_path, router, namespace, workers, session
+):
+    (proc,) = workers(1)
+    worker_id = proc.args[proc.args.index("--id") + 1]
+    impostor = session.liveliness().declare_token(
+        f"{namespace}/alive/worker/{worker_id}/sim/16/{PROTOCOL_VERSION}/elsewhere"
+    )
+    coordinator = spawn(
+        "evolve", *PITT1, "--connect", router, "--namespace", namespace, "--json", "--out", tmp_path / "zenoh"
+    )
+    said = ""
+    while f"worker id {worker_id} is announced twice" not in said:  # rich wraps lines at 80 columns
+        line = coordinator.stderr.readline()
+        assert line, said
+        said += " " + line.rstrip("\n")
+    impostor.undeclare()
+    _, err = rest_of_output(coordinator, timeout=120)
+    assert coordinator.returncode == 0, err
+    assert f"worker id {worker_id} is announced once again" in " ".join(err.splitlines())
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+
+
+def test_a_candidate_fails_the_run_only_if_invalid_in_this_process_too(namespace, workers, session):
+    workers(1)
+    maze = Maze.builtin("corridor")
+    spec = TrialSpec(maze, None, Robot(), FuzzySystem(), 200)
+    rule_sets = random_rule_set(np.random.default_rng(0), 20, size=(3,))
+    rule_sets[1, 0, 0] = 9  # MF id out of range
+    evaluator = ZenohEvaluator(session, spec, namespace, wait_workers=30)
+    try:
+        with pytest.raises(EvaluationError, match="candidate 1 failed on every worker and in this process"):
+            evaluator.evaluate(rule_sets, np.arange(3))
+        rule_sets[1, 0, 0] = 1
+        results = evaluator.evaluate(rule_sets, np.arange(3))
+        assert all(math.isfinite(r.fitness) for r in results)
+    finally:
+        evaluator.close()
+
+
+def test_animat_workers_shows_which_live_run_quarantined_a_worker(router, namespace, workers, session):
+    (proc,) = workers(1)
+    worker_id = proc.args[proc.args.index("--id") + 1]
+    publisher = RunPublisher(session, namespace, "run7", {"algorithm": "pitt1"})
+    publisher.quarantined[worker_id] = "its result for a candidate differs from this process's"
+    try:
+        out = animat("workers", "--connect", router, "--namespace", namespace).stdout
+        assert f"{worker_id}: quarantined by run run7: its result for a candidate differs" in out
+        (listed,) = [
+            json.loads(line)
+            for line in animat(
+                "workers", "--connect", router, "--namespace", namespace, "--json"
+            ).stdout.splitlines()
+        ]
+        assert listed["quarantined"] == {"run7": publisher.quarantined[worker_id]}
+    finally:
+        publisher.close()
