@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import signal
 import threading
+from collections.abc import Callable
 
 from shared import zenoh_config
 from shared.protocol import PROTOCOL_VERSION, Request, WorkerInfo
@@ -24,14 +25,15 @@ from worker.sim.backend import SimulatedBackend
 
 class RogueBackend(SimulatedBackend):
     def __init__(self, behaviour: str, stop: threading.Event) -> None:
+        super().__init__()
         self.behaviour = behaviour
         self.stop = stop
 
-    def evaluate(self, req: Request) -> list[TrialResult | str]:
+    def evaluate(self, req: Request, abandon: Callable[[], bool] | None = None) -> list[TrialResult | str]:
         if self.behaviour == "silent":
             self.stop.wait()
             raise ValueError("stopped")
-        outcomes = super().evaluate(req)
+        outcomes = super().evaluate(req, abandon)
         factor = 1.5 if self.behaviour == "lie" else float("nan")
         return [
             o if isinstance(o, str) else dataclasses.replace(o, fitness=o.fitness * factor) for o in outcomes
