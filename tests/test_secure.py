@@ -72,10 +72,10 @@ def replies(session, key) -> list:
 
 
 def test_a_client_without_a_certificate_of_the_ca_cannot_connect(secure_router, certs, tmp_path):
-    with pytest.raises(ValueError, match="cannot open a zenoh session"):
+    with pytest.raises(ValueError, match=secure_router):
         open_as(secure_router, None)
     subprocess.run([MAKE_CERTS, tmp_path / "other", "worker", "w1"], check=True, capture_output=True)
-    with pytest.raises(ValueError, match="cannot open a zenoh session"):
+    with pytest.raises(ValueError, match=secure_router):
         open_as(secure_router, tmp_path / "other" / "workers" / "w1")  # the right name, another CA
     proc = animat("workers", "--connect", secure_router, check=False)
     assert proc.returncode == 2 and "give --tls BUNDLE" in proc.stderr
