@@ -94,7 +94,7 @@ def test_a_robot_run_waits_for_a_robot_worker_and_says_so(tmp_path, router, name
     workers(1)
     proc = evolve_on(tmp_path, router, namespace, "robot", "run", "--wait-workers", "3", check=False)
     assert proc.returncode == 2
-    assert "no robot workers alive" in proc.stderr and "no worker joined within 3 s" in proc.stderr
+    assert "no robot worker in namespace" in proc.stderr and "no worker joined within 3 s" in proc.stderr
 
 
 @pytest.mark.parametrize(

@@ -94,9 +94,10 @@ def _overlap(a: tuple, b: tuple) -> float:
     return _area((max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])))
 
 
-def _save(fig, path: str | Path) -> Path:
+def _save(fig, path: str | Path, tight: bool = False) -> Path:
+    """``tight``: the file grows to what is drawn (a legend beside the axes is kept whole)."""
     path = Path(path)
-    fig.savefig(path, bbox_inches="tight", pad_inches=0.1)  # a legend beside the axes is kept whole
+    fig.savefig(path, **({"bbox_inches": "tight", "pad_inches": 0.1} if tight else {}))
     _pyplot().close(fig)
     return path
 
@@ -122,7 +123,9 @@ def save_trial_figure(
     activity: np.ndarray | None = None,
 ) -> Path:
     """:func:`trial_figure` to an image file (.png, .svg, ...)."""
-    return _save(trial_figure(maze, start, result, title, robot, rays, activity), path)
+    return _save(
+        trial_figure(maze, start, result, title, robot, rays, activity), path, tight=activity is not None
+    )
 
 
 def trial_figure(
