@@ -82,15 +82,15 @@ def add_router_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--secure",
         metavar="DIR",
-        help="mutual TLS and access control with the certificates deploy/make-certs made in DIR",
+        help="mutual TLS and access control with the certificates deploy/make-certs made in DIR "
+        "(--listen then defaults to tls/127.0.0.1:7447)",
     )
     p.add_argument(
         "--namespace",
         default=DEFAULT_NAMESPACE,
         help="with --secure: the key prefix it guards (default animat)",
     )
-    default = f"{zenoh_config.LOCAL_ROUTER}; tls/127.0.0.1:7447 with --secure"
-    zenoh_config.add_arguments(p, mode=False, listen_default=default)
+    zenoh_config.add_arguments(p, mode=False, listen_default=zenoh_config.LOCAL_ROUTER)
 
 
 def add_pool_arguments(p: argparse.ArgumentParser) -> None:
