@@ -136,17 +136,24 @@ class Validator:
         with self._cond:
             self._closing = True
             self._cond.notify()
+            out = self._out()
+        if out and wait > 0 and not stop():
+            self.say(f"validation: waiting up to {wait:g} s for {out} (Ctrl-C gives up)")
         deadline = time.monotonic() + wait
         while self._thread.is_alive() and time.monotonic() < deadline and not stop():
             self._thread.join(0.2)
         if self._thread.is_alive():
             with self._cond:
-                out = [j.generation for j in (self._current, self._pending) if j is not None]
+                out = self._out()
                 self.abandoned = True
-            which = f"generation{'s' * (len(out) > 1)} {' and '.join(map(str, out))}"
-            self.say(f"validation: gave up on {which} after {wait:g} s")
+            self.say(f"validation: gave up on {out or 'the validation in flight'} after {wait:g} s")
             self._thread.join(5.0)
         self.evaluator.close()
+
+    def _out(self) -> str:
+        """The validations still out, in words ('' if none); called holding the lock."""
+        out = [str(j.generation) for j in (self._current, self._pending) if j is not None]
+        return f"generation{'s' * (len(out) > 1)} {' and '.join(out)}" if out else ""
 
 
 def start_validator(
