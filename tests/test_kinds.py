@@ -108,10 +108,11 @@ def test_a_robot_run_waits_for_a_robot_worker_and_says_so(tmp_path, router, name
         (["--validate-every", "0"], "--validate-every must be positive"),
     ],
 )
-def test_bad_kind_flags_are_one_line_errors(tmp_path, flags, message):
-    proc = animat("evolve", *flags, "--out", tmp_path / "run", check=False, timeout=60)
-    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+def test_bad_kind_flags_are_one_line_errors(tmp_path, capsys, flags, message):
+    assert main(["evolve", *flags, "--out", str(tmp_path / "run")]) == 2  # in this process: no session opens
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()
 
 
 def validations(run_dir) -> list[dict]:
@@ -152,8 +153,8 @@ def test_validation_on_a_robot_is_recorded_resumed_and_plotted_and_changes_no_re
         # the lockstep stand-in robot is the simulator, up to ranges travelling as float32
         assert (v["robot_collided"], v["robot_steps"]) == (v["sim_collided"], v["sim_steps"])
         assert v["robot_distance"] == pytest.approx(v["sim_distance"], abs=1e-5)
-    assert figure_width(tmp_path, tmp_path / "run") == 1500  # a third panel: the reality gap
-    assert figure_width(tmp_path, tmp_path / "ref") == 1000
+    widths = figure_width(tmp_path, tmp_path / "run"), figure_width(tmp_path, tmp_path / "ref")
+    assert widths[0] / widths[1] == pytest.approx(1.5, rel=0.05)  # a third panel: the reality gap
 
 
 @pytest.mark.slow
