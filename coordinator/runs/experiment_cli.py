@@ -18,7 +18,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run every arm of an experiment spec on every seed, many runs at once, and report",
         description="Run an experiment spec (docs/experiments.md): each arm on each seed is a run "
         "directory DIR/runs/ARM-seedS; DIR/report.md, report.json and figures summarize them.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "spec", nargs="?", metavar="SPEC", help="spec TOML file, or a built-in spec: paper, paper-params"
@@ -38,7 +37,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="rebuild an experiment's report.md, report.json and figures from its run directories",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("dir", metavar="DIR", help="experiment directory")
     p.set_defaults(func=cmd_report)
