@@ -186,7 +186,7 @@ class _Hooks:
         self.progress.start(run, arm)
         if self.pool is None:
             return
-        from coordinator.evaluation.dispatch import RunPublisher
+        from coordinator.evaluation.publish import RunPublisher
         from shared.protocol import run_id_for
 
         c = self.exp.arms[arm].config(0)
