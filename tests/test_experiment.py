@@ -209,6 +209,8 @@ def test_an_arm_whose_runs_fail_is_reported_failed_and_the_others_go_on(tmp_path
         namespace,
         "--out",
         tmp_path / "e",
+        "--wait-workers",
+        5,  # the refusing worker is quarantined; with no other worker the run fails after 5 s
         check=False,
     )
     assert proc.returncode == 1
