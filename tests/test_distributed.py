@@ -85,6 +85,7 @@ def worker_info(session, namespace, worker_id):
     return msgpack.unpackb(replies[0].ok.payload.to_bytes())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["kill", "term"])
 def test_stopped_worker_mid_run_and_late_joiner(tmp_path, router, namespace, workers, session, sig):
     args = [
@@ -130,6 +131,7 @@ def test_stopped_worker_mid_run_and_late_joiner(tmp_path, router, namespace, wor
     assert worker_info(session, namespace, late_id)["evaluations"] > 0, "the late joiner got no work"
 
 
+@pytest.mark.slow
 def test_frozen_worker_is_dropped_at_lease_expiry(tmp_path, router, namespace, workers):
     args = [
         "--algorithm",
