@@ -20,6 +20,21 @@ FITNESS_COLUMNS = (
 )
 
 
+# A short Pitt1 run on warehouse/open, shared by the multi-worker tests.
+PITT1 = [
+    "--algorithm",
+    "pitt1",
+    "--maze",
+    "warehouse",
+    "--start",
+    "open",
+    "--seed",
+    "11",
+    "--generations",
+    "4",
+]
+
+
 def animat(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
     proc = subprocess.run(
         [sys.executable, "-m", "coordinator.cli", *map(str, args)],

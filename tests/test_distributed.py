@@ -25,20 +25,8 @@ from shared.protocol import (
 )
 from shared.rules import random_rule_set
 from shared.sim import Robot, run_trials
-from tests.helpers import animat, fitness_columns, spawn
+from tests.helpers import PITT1, animat, fitness_columns, spawn
 
-PITT1 = [
-    "--algorithm",
-    "pitt1",
-    "--maze",
-    "warehouse",
-    "--start",
-    "open",
-    "--seed",
-    "11",
-    "--generations",
-    "4",
-]
 MICH1 = ["--algorithm", "mich1", "--maze", "corridor", "--seed", "12", "--generations", "8"]
 
 

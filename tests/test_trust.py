@@ -18,22 +18,9 @@ from shared.protocol import PROTOCOL_VERSION
 from shared.rules import random_rule_set
 from shared.sim import Robot
 from tests.conftest import wait_for_workers
-from tests.helpers import animat, fitness_columns, rest_of_output, spawn
+from tests.helpers import PITT1, animat, fitness_columns, rest_of_output, spawn
 
 pytestmark = pytest.mark.slow
-
-PITT1 = [
-    "--algorithm",
-    "pitt1",
-    "--maze",
-    "warehouse",
-    "--start",
-    "open",
-    "--seed",
-    "11",
-    "--generations",
-    "4",
-]
 
 
 @pytest.fixture
