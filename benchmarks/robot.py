@@ -1,6 +1,6 @@
 """The robot chain's speed on this machine: robot-sim's clock and the robot worker's control step.
 
-Usage: python benchmarks/robot.py [--seconds S] [--trials N]
+Usage: python benchmarks/robot.py [--seconds S] [--trials N] [--ros bridge,rmw,dds]
 1. ``animat robot-sim --rate 1000`` (asks for far more than it can do) pinned
    to one core, with a robot worker driving it through a trial: the speed-up
    its clock reaches (simulated s per wall s, from its rosgraph_msgs/Clock).
@@ -8,7 +8,9 @@ Usage: python benchmarks/robot.py [--seconds S] [--trials N]
    warehouse: per control step, the time from a LaserScan's arrival to its
    Twist's publication (decode, beam picking, inference, encode, put); p50 and
    p99 over N trials of random 50-rule sets.
-Both through a local ``animat router`` on loopback.
+Each for every ``--ros`` mode asked for (default bridge and dds): zenoh modes
+through a local ``animat router`` on loopback, ``dds`` over Fast DDS (or
+``RMW_IMPLEMENTATION``) confined to this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ from shared import zenoh_config
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.protocol import Request
-from shared.ros import messages, names
+from shared.ros import messages
 from shared.rules import random_rule_set
 from shared.sim import Robot
-from worker.robot.backend import RobotBackend, RobotSetup
+from worker.robot.backend import NODE, RobotBackend, RobotSetup
+from worker.robot.link import open_link
 from worker.serve import Retryable
 
 
@@ -53,36 +56,38 @@ def request(maze: Maze, start: str, seed: int, max_steps: int) -> Request:
     return Request(rules[None], np.array([seed]), maze, start, Robot(), FuzzySystem(), max_steps)
 
 
-def speed_up(endpoint: str, seconds: float) -> float:
-    sim = animat(
-        "robot-sim",
-        "--robot",
-        "bench",
-        "--maze",
-        "warehouse",
-        "--rate",
-        "1000",
-        "--connect",
-        endpoint,
-        core=0,
-    )
+def robot_sim(endpoint: str, ros: str, name: str, *clock: str, core: int | None = None) -> subprocess.Popen:
+    net = () if ros == "dds" else ("--connect", endpoint)
+    return animat("robot-sim", "--robot", name, "--ros", ros, "--maze", "warehouse", *clock, *net, core=core)
+
+
+def backend_for(session: zenoh.Session, ros: str, name: str, stop: threading.Event) -> RobotBackend:
+    setup = RobotSetup(name, mode=ros, reset="service:reset_positions")
+    link = open_link(ros, session, name, NODE, None)
+    backend = RobotBackend(session, link, setup, "bench", stop, say=lambda _: None)
+    backend.warm_up()
+    return backend
+
+
+def speed_up(endpoint: str, ros: str, seconds: float) -> float:
+    sim = robot_sim(endpoint, ros, "bench", "--rate", "1000", core=0)
     with zenoh.open(zenoh_config.build_config(connect=[endpoint])) as session:
         stamps: list[tuple[float, float]] = []
-        key = names.data_key("bridge", "/bench/clock", messages.CLOCK)
-        sub = session.declare_subscriber(
-            key,
-            lambda s: stamps.append(
-                (
-                    time.monotonic(),
-                    messages.stamp_seconds(messages.decode(s.payload.to_bytes(), messages.CLOCK, key).clock),
-                )
-            ),
-        )
         stop = threading.Event()
-        backend = RobotBackend(
-            session, RobotSetup("bench", reset="service:reset_positions"), "bench", stop, say=lambda _: None
+        backend = backend_for(session, ros, "bench", stop)
+        backend.link.subscribe(
+            {
+                "clock": (
+                    messages.CLOCK,
+                    lambda data: stamps.append(
+                        (
+                            time.monotonic(),
+                            messages.stamp_seconds(messages.decode(data, messages.CLOCK, "clock").clock),
+                        )
+                    ),
+                )
+            }
         )
-        backend.warm_up()
         maze = Maze.builtin("warehouse")
 
         def drive() -> None:
@@ -95,41 +100,23 @@ def speed_up(endpoint: str, seconds: float) -> float:
                 seed += 1
 
         driving = threading.Thread(target=drive, daemon=True)
+        time.sleep(0.5)
         stamps.clear()
         driving.start()
         time.sleep(seconds)
         (w0, t0), (w1, t1) = stamps[0], stamps[-1]
         stop.set()
         driving.join(5)
-        sub.undeclare()
         backend.close()
     stop_processes([sim])
     return (t1 - t0) / (w1 - w0)
 
 
-def control_step(endpoint: str, trials: int) -> np.ndarray:
-    sim = animat(
-        "robot-sim",
-        "--robot",
-        "lock",
-        "--maze",
-        "warehouse",
-        "--start",
-        "open",
-        "--lockstep",
-        "--connect",
-        endpoint,
-    )
+def control_step(endpoint: str, ros: str, trials: int) -> np.ndarray:
+    sim = robot_sim(endpoint, ros, "lock", "--start", "open", "--lockstep")
     times: list[float] = []
     with zenoh.open(zenoh_config.build_config(connect=[endpoint])) as session:
-        backend = RobotBackend(
-            session,
-            RobotSetup("lock", reset="service:reset_positions"),
-            "bench",
-            threading.Event(),
-            say=lambda _: None,
-        )
-        backend.warm_up()
+        backend = backend_for(session, ros, "lock", threading.Event())
         maze = Maze.builtin("warehouse")
         for seed in range(trials):
             backend.evaluate(request(maze, "open", seed, 2000))
@@ -143,22 +130,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="s of robot-sim --rate 1000 (default 5)")
     parser.add_argument("--trials", type=int, default=10, help="lockstep trials timed (default 10)")
+    parser.add_argument("--ros", default="bridge,dds", help="modes to measure (default bridge,dds)")
     args = parser.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     router = animat("router", "--listen", endpoint)
+    print(f"load average {os.getloadavg()[0]:.2f} at start")
     try:
-        x = speed_up(endpoint, args.seconds)
-        print(
-            "robot-sim --rate on one core, 360-beam scan, warehouse, driven by a robot worker: "
-            f"{x:.0f}x real time"
-        )
-        t = control_step(endpoint, args.trials) * 1e3
-        print(
-            f"robot worker control step (LaserScan in -> Twist out), {len(t)} steps of {args.trials} trials: "
-            f"p50 {np.percentile(t, 50):.2f} ms, p99 {np.percentile(t, 99):.2f} ms, max {t.max():.2f} ms"
-        )
+        for ros in args.ros.split(","):
+            x = speed_up(endpoint, ros, args.seconds)
+            print(
+                f"[{ros}] robot-sim --rate on one core, 360-beam scan, warehouse, driven by a robot worker: "
+                f"{x:.0f}x real time"
+            )
+            t = control_step(endpoint, ros, args.trials) * 1e3
+            print(
+                f"[{ros}] robot worker control step (LaserScan in -> command out), {len(t)} steps of "
+                f"{args.trials} trials: p50 {np.percentile(t, 50):.2f} ms, "
+                f"p99 {np.percentile(t, 99):.2f} ms, "
+                f"max {t.max():.2f} ms"
+            )
     finally:
         stop_processes([router])
+        print(f"load average {os.getloadavg()[0]:.2f} at end")
 
 
 if __name__ == "__main__":

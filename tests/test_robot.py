@@ -50,24 +50,92 @@ def test_scan_and_odometry_read_by_a_second_cdr_library():
     assert (odom.twist.twist.linear.x, odom.twist.twist.angular.z) == (0.1, -0.25)
 
 
-def test_beams_nearest_the_sensor_angles_with_out_of_range_readings():
-    # 8 beams from -π: beam k at -π + kπ/4; front is beam 4, left45 5, left90 6, right45 3, right90 2
-    ranges = [9.0, 9.0, float("nan"), -np.inf, 1.0, np.inf, 0.01, 7.0]
-    scan = messages.STORE.types[messages.LASER_SCAN](
-        header=messages.STORE.types["std_msgs/msg/Header"](stamp=messages.stamp(0), frame_id="s"),
-        angle_min=-math.pi,
-        angle_max=math.pi * 3 / 4,
-        angle_increment=math.pi / 4,
+def _scan(ranges, angle_min, increment, range_min=0.12, range_max=3.5):
+    ranges = np.asarray(ranges, dtype=np.float32)
+    return messages.STORE.types[messages.LASER_SCAN](
+        header=messages.STORE.types["std_msgs/msg/Header"](stamp=messages.stamp(0), frame_id="base_scan"),
+        angle_min=angle_min,
+        angle_max=angle_min + increment * (len(ranges) - 1),
+        angle_increment=increment,
         time_increment=0.0,
         scan_time=0.0,
-        range_min=0.05,
-        range_max=6.0,
-        ranges=np.array(ranges, dtype=np.float32),
+        range_min=range_min,
+        range_max=range_max,
+        ranges=ranges,
         intensities=np.zeros(0, dtype=np.float32),
     )
-    d = messages.beams(scan, Robot().sensor_angles, 5.0)
-    assert d.tolist() == [1.0, 5.0, 0.05, 0.05, 5.0]  # inf, NaN -> max; -inf, < range_min -> range_min
-    assert messages.nearest(scan, 5.0) == 0.05
+
+
+def test_beams_without_an_echo_are_no_phantom_walls():
+    # TurtleBot3's LDS-01: 360 beams from 0 counter-clockwise, 0.0 where no echo came back
+    ranges = np.full(360, 2.0)
+    ranges[[0, 45]] = 0.0  # no echo ahead and at left45
+    d, nearest = messages.scan_readings(_scan(ranges, 0.0, math.radians(1)), SENSORS, 5.0, "/r1/scan")
+    assert d.tolist() == [2.0, 2.0, 2.0, 2.0, 2.0] and nearest == 2.0  # the neighbours, not range_min
+    ranges[:] = 0.0  # nothing echoes at all: open space
+    d, nearest = messages.scan_readings(_scan(ranges, 0.0, math.radians(1)), SENSORS, 5.0, "/r1/scan")
+    assert d.tolist() == [5.0] * 5 and nearest == 5.0
+
+
+SENSORS = Robot().sensor_angles
+
+
+def _true_range(base_angle):
+    """The test's world: a distance (m) for every direction of the base (rad)."""
+    return 1.0 + 0.5 * math.sin(3 * base_angle) + 0.1 * math.cos(base_angle)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.5, -2.0])
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_a_rotated_clockwise_scanner_with_dropouts_reads_what_the_geometry_says(yaw, clockwise):
+    n = 720
+    step = -2 * math.pi / n if clockwise else 2 * math.pi / n
+    start = 3.0  # any angle_min
+    beam_base = [start + yaw + i * step for i in range(n)]  # each beam's direction on the base
+    ranges = [_true_range(a) for a in beam_base]
+    off = [[abs(math.remainder(a - s, math.tau)) for a in beam_base] for s in SENSORS]
+    nearest_beam = [min(range(n), key=o.__getitem__) for o in off]
+    bad = [0.0, float("nan"), float("inf"), -float("inf"), 9.0]  # no return, as the message defines it
+    for k, b in zip(nearest_beam, bad):
+        ranges[k] = b
+    for i in range(n):  # the left90 sensor's whole window is dropouts
+        if off[2][i] <= math.radians(3):
+            ranges[i] = 0.0
+    scan = _scan(ranges, start, step, 0.12, 3.5)
+    d, nearest = messages.scan_readings(scan, SENSORS, 5.0, "/r1/scan", math.radians(3), yaw)
+    for s, (o, got) in enumerate(zip(off, d)):
+        if s == 2:
+            assert got == 5.0  # nothing valid in the window: nothing seen
+            continue
+        valid = [i for i in range(n) if 0.12 <= ranges[i] <= 3.5 and o[i] <= math.radians(3)]
+        want = ranges[min(valid, key=o.__getitem__)]  # the valid beam nearest the sensor's angle
+        assert got == pytest.approx(want, abs=1e-6)
+        assert got == pytest.approx(_true_range(SENSORS[s]), abs=0.02)  # half a degree off at most
+    assert nearest == pytest.approx(min(r for r in ranges if 0.12 <= r <= 3.5), abs=1e-6)
+
+
+def test_a_scan_that_misses_a_sensor_or_disagrees_with_itself_is_a_one_line_error():
+    half = _scan(np.full(181, 1.0), -math.pi / 4, math.radians(0.5))  # -45°..+45° ahead only
+    with pytest.raises(
+        messages.MessageError,
+        match=r"^topic /r1/scan: the scan spans -45.0°..\+45.0°.*"
+        r"no beam within ±3° of the sensor at \+90.0°",
+    ):
+        messages.scan_readings(half, SENSORS, 5.0, "/r1/scan", math.radians(3))
+    bad = _scan(np.full(360, 1.0), 0.0, math.radians(1))
+    bad.angle_max = math.radians(180)
+    with pytest.raises(messages.MessageError, match=r"^topic /r1/scan: LaserScan has 360 ranges but"):
+        messages.scan_readings(bad, SENSORS, 5.0, "/r1/scan")
+    with pytest.raises(messages.MessageError, match=r"^topic /r1/scan: LaserScan with 0 beams"):
+        messages.scan_readings(_scan([], 0.0, 0.1), SENSORS, 5.0, "/r1/scan")
+
+
+def test_a_range_reading_as_rep_117_defines_it():
+    r = messages.range_reading(0.0, 1.0, 0.02, 4.0, "sonar")
+    assert messages.range_distance(r, 5.0) == pytest.approx(1.0)
+    for value, want in ((-math.inf, 0.02), (math.inf, 5.0), (math.nan, 5.0), (0.0, 5.0), (4.5, 5.0)):
+        r.range = value
+        assert messages.range_distance(r, 5.0) == pytest.approx(want)
 
 
 def test_malformed_cdr_is_a_one_line_error_naming_the_topic():
@@ -95,7 +163,7 @@ def test_rmw_zenoh_keys_tokens_and_attachment():
         "geometry_msgs::msg::dds_::Twist_",
         messages.type_hash(messages.TWIST),
     ]
-    assert chunks[12] == "::,:,:,:,,"
+    assert chunks[12] == "::,10:,:,:,,"  # reliable, volatile, keep last 10, as rmw_zenoh writes it
     assert names.node_token(0, "a1b2", 0, "r1", "node") == "@ros2_lv/0/a1b2/0/0/NN/%/%r1/node"
     gid = names.gid(token)
     h = xxhash.xxh3_128(token.encode()).intdigest()
@@ -131,9 +199,7 @@ def _chain(rules, maze, start, max_steps, rays=360):
             )
         )
         bumper = maze.collides(pose[0], pose[1], robot.radius)
-        out = trial.step(
-            messages.beams(scan, robot.sensor_angles, 5.0), messages.nearest(scan, 5.0), t, odom, bumper
-        )
+        out = trial.step(*messages.scan_readings(scan, robot.sensor_angles, 5.0, "s"), t, odom, bumper)
         if out is None:
             return trial
         pose, t = drive(*pose, *out, robot.dt), t + robot.dt

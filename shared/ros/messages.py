@@ -22,6 +22,7 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_typestore
 
 TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 RANGE = "sensor_msgs/msg/Range"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -33,6 +34,20 @@ EMPTY_RESPONSE = "std_srvs/srv/Empty_Response"
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 _NAME, _SEQUENCE = Nodetype.NAME, Nodetype.SEQUENCE
+_EVENT_INFO = "service_msgs/msg/ServiceEventInfo"
+# rosidl reads a .msg ``char`` as uint8 (ROS's own share/service_msgs/msg/ServiceEventInfo.json gives
+# client_gid field type 51, uint8[16]); rosbags keeps it as ``char`` (type 13), so every service hash
+# it computes differs from ROS's (std_srvs/srv/Empty: RIHS01_e2b65dd8… instead of RIHS01_5888399d…).
+# Same bytes on the wire; only the hash changes. tests/test_ros_graph.py checks every hash against ROS.
+STORE.fielddefs[_EVENT_INFO] = (
+    STORE.fielddefs[_EVENT_INFO][0],
+    [
+        (name, (Nodetype.ARRAY, ((Nodetype.BASE, ("uint8", 0)), 16)))
+        if name == "client_gid"
+        else (name, desc)
+        for name, desc in STORE.fielddefs[_EVENT_INFO][1]
+    ],
+)
 STORE.register(
     {
         EMPTY_REQUEST: ([], []),
@@ -112,6 +127,11 @@ def twist(linear_x: float, angular_z: float) -> object:
     """geometry_msgs/msg/Twist: forward speed m/s, turn rate rad/s (counter-clockwise +)."""
     v3 = _T["geometry_msgs/msg/Vector3"]
     return _T[TWIST](linear=v3(x=float(linear_x), y=0.0, z=0.0), angular=v3(x=0.0, y=0.0, z=float(angular_z)))
+
+
+def twist_stamped(seconds: float, frame_id: str, linear_x: float, angular_z: float) -> object:
+    """geometry_msgs/msg/TwistStamped of :func:`twist`, stamped ``seconds`` (robot clock) in ``frame_id``."""
+    return _T[TWIST_STAMPED](header=_header(max(seconds, 0.0), frame_id), twist=twist(linear_x, angular_z))
 
 
 def laser_scan(
@@ -201,36 +221,73 @@ def pose_of(odom: object) -> Pose:
     return Pose(stamp_seconds(odom.header.stamp), p.position.x, p.position.y, yaw_of(p.orientation))
 
 
-def beams(scan: object, angles: tuple[float, ...], max_range: float) -> np.ndarray:
-    """The ranges (m) of the beams nearest ``angles`` (rad, REP-103) in a LaserScan.
+BEAM_WINDOW_DEG = 3.0
+"""Default half-width (degrees) of the window of beams around each sensor angle (``--beam-window``)."""
 
-    NaN, inf or a reading over range_max reads as ``max_range`` (the robot
-    sensor's); one under range_min as range_min. Angles wrap around the scan
-    when it covers the full circle.
+
+def _wrap(angles: np.ndarray) -> np.ndarray:
+    return (angles + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def scan_readings(
+    scan: object,
+    angles: tuple[float, ...],
+    max_range: float,
+    topic: str,
+    window: float = math.radians(BEAM_WINDOW_DEG),
+    laser_yaw: float = 0.0,
+) -> tuple[np.ndarray, float]:
+    """(distances (m) at ``angles``, nearest range (m)) of a sensor_msgs/msg/LaserScan.
+
+    As sensor_msgs/msg/LaserScan defines them, a beam outside [range_min,
+    range_max], NaN or ±inf has no valid return and is discarded (TurtleBot3's
+    LDS-01 sends 0.0 for no echo). Each sensor angle (rad, REP-103, in the
+    base frame) reads the valid beam nearest it in angle within ±``window``
+    rad, else ``max_range`` (nothing seen); nearest is the smallest valid beam
+    of the whole scan, else ``max_range``. Beam i points at angle_min + i ·
+    angle_increment (negative for a clockwise scanner) in the laser's frame,
+    which is rotated ``laser_yaw`` rad from the base. MessageError, naming
+    ``topic``, for a scan with no beams, a ranges length its angles disagree
+    with, or one that has no beam within the window of a sensor angle.
     """
     ranges = np.asarray(scan.ranges, dtype=np.float64)
-    n = len(ranges)
-    if n == 0 or not scan.angle_increment > 0:
-        raise MessageError(f"LaserScan with {n} beams and angle_increment {scan.angle_increment}")
-    full = n * scan.angle_increment >= 2 * math.pi - 1e-6
-    out = np.empty(len(angles))
-    for i, a in enumerate(angles):
-        k = (a - scan.angle_min) / scan.angle_increment
-        k = round(k) % n if full else min(max(round(k), 0), n - 1)
-        out[i] = ranges[k]
-    return clamp_ranges(out, scan.range_min, scan.range_max, max_range)
+    n, inc = len(ranges), float(scan.angle_increment)
+    if n == 0 or not math.isfinite(inc) or inc == 0.0:
+        raise MessageError(f"topic {topic}: LaserScan with {n} beams and angle_increment {inc:g}")
+    expected = (scan.angle_max - scan.angle_min) / inc + 1.0
+    if not abs(expected - n) <= 1.0 + 1e-6:
+        raise MessageError(
+            f"topic {topic}: LaserScan has {n} ranges but its angles "
+            f"({scan.angle_min:g}..{scan.angle_max:g} rad by {inc:g}) give {expected:.0f}"
+        )
+    beam = scan.angle_min + laser_yaw + inc * np.arange(n)
+    off = np.abs(_wrap(beam[None, :] - np.asarray(angles)[:, None]))  # (sensors, beams)
+    near = off <= window
+    covered = near.any(axis=1)
+    if not covered.all():
+        a = angles[int(np.argmin(covered))]
+        lo, hi = sorted((math.degrees(beam[0]), math.degrees(beam[-1])))
+        raise MessageError(
+            f"topic {topic}: the scan spans {lo:+.1f}°..{hi:+.1f}° of the base "
+            f"(laser yaw {math.degrees(laser_yaw):+.1f}°): no beam within ±{math.degrees(window):g}° "
+            f"of the sensor at {math.degrees(a):+.1f}°"
+        )
+    valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
+    off = np.where(near & valid, off, np.inf)
+    k = np.argmin(off, axis=1)
+    seen = np.isfinite(off[np.arange(len(angles)), k])
+    distances = np.minimum(np.where(seen, ranges[k], max_range), max_range)
+    nearest = float(min(ranges[valid].min(), max_range)) if valid.any() else float(max_range)
+    return distances, nearest
 
 
-def nearest(scan: object, max_range: float) -> float:
-    """The smallest range (m) of a LaserScan, read as :func:`beams` reads each beam."""
-    return float(clamp_ranges(scan.ranges, scan.range_min, scan.range_max, max_range).min())
-
-
-def clamp_ranges(ranges: np.ndarray, range_min: float, range_max: float, max_range: float) -> np.ndarray:
-    """Readings to distances (m): NaN, +inf, > range_max -> max_range; -inf (REP-117: too close),
-    < range_min -> range_min; never beyond max_range."""
-    r = np.asarray(ranges, dtype=np.float64).copy()
-    near = r < range_min
-    r[np.isnan(r) | (r > range_max)] = max_range
-    r[near] = range_min
-    return np.minimum(r, max_range)
+def range_distance(reading: object, max_range: float) -> float:
+    """The distance (m) of one sensor_msgs/msg/Range: a reading within [min_range, max_range];
+    -inf (REP-117: an object too close to measure) reads min_range; NaN, +inf or any other
+    reading outside the range has no valid return and reads ``max_range`` (nothing seen)."""
+    r = float(reading.range)
+    if r == -math.inf:
+        return min(float(reading.min_range), max_range)
+    if math.isfinite(r) and reading.min_range <= r <= reading.max_range:
+        return min(r, max_range)
+    return float(max_range)

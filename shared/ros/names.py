@@ -19,9 +19,13 @@ type_support.cpp):
   ``@ros2_lv/<domain>/<zid>/<nid>/<eid>/<NN|MP|MS|SS|SC>/<enclave>/<namespace>/<node>``
   followed, for a publisher, subscription, service or client, by
   ``/<topic>/<type>/<type hash>/<qos>``, with every ``/`` inside a chunk written
-  ``%``; the qos chunk leaves each field at rmw's default empty, which for the
-  default profile (reliable, volatile, keep last 10) gives ``::,:,:,:,,``
-  (``qos_to_keyexpr``).
+  ``%``; the qos chunk ``REL:DUR:HIST,DEPTH:DEADLINE:LIFESPAN:LIVELINESS`` writes
+  only the fields that differ from rmw_zenoh's own default (reliable, volatile,
+  keep last 42, infinite durations), so the default profile (keep last 10) is
+  ``::,10:,:,:,,`` and the sensor-data profile (best effort 2, keep last 5)
+  ``2::,5:,:,:,,`` (``qos_to_keyexpr``; rmw_zenoh Jazzy 0.2.3 and later);
+- publishers use congestion control DROP unless reliable and keep-all
+  (``rmw_publisher_data.cpp``).
 
 Pure string and byte work: the zenoh side is ``worker.robot.link``.
 """
@@ -39,8 +43,10 @@ from shared.ros.messages import type_hash
 BRIDGE, RMW = "bridge", "rmw"
 MODES = (BRIDGE, RMW)
 ADMIN_SPACE = "@ros2_lv"
-DEFAULT_QOS = "::,:,:,:,,"
-"""rmw_zenoh's qos chunk for rmw_qos_profile_default (every field at its default)."""
+DEFAULT_QOS = "::,10:,:,:,,"
+"""rmw_zenoh's qos chunk for rmw_qos_profile_default (reliable, volatile, keep last 10)."""
+SENSOR_DATA_QOS = "2::,5:,:,:,,"
+"""rmw_zenoh's qos chunk for rmw_qos_profile_sensor_data (best effort, volatile, keep last 5)."""
 GID_SIZE = 16
 
 
@@ -95,6 +101,11 @@ def entity_token(
         f"{ADMIN_SPACE}/{domain}/{zid}/{node_id}/{entity_id}/{kind}/{mangle(enclave)}/{mangle(ns)}/{node}"
         f"/{mangle(name)}/{dds_type(msgtype)}/{type_hash(msgtype)}/{qos}"
     )
+
+
+def subscription_pattern(domain: int, name: str, msgtype: str) -> str:
+    """A key expression matching every subscription token (``MS``) on topic ``name`` of ``msgtype``."""
+    return f"{ADMIN_SPACE}/{domain}/*/*/*/MS/*/*/*/{mangle(name)}/{dds_type(msgtype)}/*/*"
 
 
 def gid(token: str) -> bytes:

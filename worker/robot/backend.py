@@ -18,6 +18,7 @@ After an operator stop the next reset waits for the operator whatever
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import threading
 import time
@@ -28,10 +29,11 @@ import numpy as np
 import zenoh
 
 from shared.fuzzy import FuzzyController
-from shared.protocol import Request, check_candidate
+from shared.protocol import Request, arena_accepts, check_candidate, describe_arena
 from shared.ros import messages
 from shared.ros.messages import MessageError
-from worker.robot.link import RosLink, ServiceError
+from shared.sim import Robot
+from worker.robot.link import ServiceError
 from worker.robot.trial import Limits, RobotTrial
 from worker.serve import Retryable
 
@@ -40,6 +42,20 @@ SERVICE_TIMEOUT = 30.0
 """s to wait for the reset service's answer."""
 WAIT_NOTICE = 5.0
 """s between "waiting for topic" notices (the first after 1 s)."""
+CMD_TYPES = {"twist": messages.TWIST, "twist-stamped": messages.TWIST_STAMPED}
+"""``--cmd-type``: the command message (Jazzy's diff_drive_controller takes TwistStamped only)."""
+MIN_STALE = 0.5
+"""s: the least ``--stale`` the worker sets itself."""
+STALE_PERIODS = 3
+"""The measured scan periods the default ``--stale`` covers."""
+RATE_SAMPLES = 6
+"""Readings timed at start to measure the scan rate (or 3 s, whichever comes first)."""
+MATCH_WAIT = 3.0
+"""s a trial waits for a subscriber on the command topic (DDS discovery takes a moment)."""
+STILL = 1e-3
+"""m (and rad): odometry that never moved farther while commands were sent has not moved."""
+STILL_STEPS = 10
+"""Commands sent (1 s of robot time) before a robot that has not moved is reported as such."""
 
 
 def robot_key(namespace: str, robot: str, what: str) -> str:
@@ -53,24 +69,37 @@ class RobotSetup:
 
     robot: str
     mode: str = "bridge"
-    domain: int = 0
+    domain: int | None = None
     scan: str = "scan"
     ranges: tuple[str, ...] = ()
     odom: str = "odom"
     cmd: str = "cmd_vel"
+    cmd_type: str = "twist"
+    base_frame: str = "base_link"
     bumper: str | None = None
     reset: str = "manual"
-    stale: float = 0.5
+    stale: float | None = None
+    """s; None: three periods of the scan rate measured at start, at least MIN_STALE."""
+    beam_window: float = messages.BEAM_WINDOW_DEG
+    """degrees either side of a sensor angle within which its beam is read."""
+    laser_yaw: float = 0.0
+    """rad: the laser frame's yaw on the base."""
+    arena: str = ""
+    """The arena the robot stands in (``shared.protocol.arena_of``); empty: any maze."""
     limits: Limits = Limits()
 
     def __post_init__(self) -> None:
+        if self.cmd_type not in CMD_TYPES:
+            raise ValueError(f"--cmd-type must be one of {', '.join(CMD_TYPES)}, got {self.cmd_type!r}")
+        if not 0 < self.beam_window <= 180:
+            raise ValueError(f"--beam-window must be in (0, 180] degrees, got {self.beam_window:g}")
         if self.ranges and len(self.ranges) != 5:
             raise ValueError(
                 f"--ranges needs 5 topics (front,left45,left90,right45,right90), got {len(self.ranges)}"
             )
         if self.reset != "manual" and not (self.reset.startswith("service:") and len(self.reset) > 8):
             raise ValueError(f"--reset must be 'manual' or 'service:NAME', got {self.reset!r}")
-        if not self.stale > 0:
+        if self.stale is not None and not self.stale > 0:
             raise ValueError(f"--stale must be positive, got {self.stale}")
 
 
@@ -97,14 +126,17 @@ class RobotBackend:
     def __init__(
         self,
         session: zenoh.Session,
+        link,
         setup: RobotSetup,
         namespace: str,
         stop: threading.Event,
         say: Callable[[str], None] = lambda line: print(line, flush=True),
     ) -> None:
-        self.setup, self.stop, self.say = setup, stop, say
-        self.link = RosLink(session, setup.mode, setup.robot, NODE, setup.domain)
-        self._twist = self.link.publisher(setup.cmd, messages.TWIST)
+        """link: the robot side, a ``worker.robot.link.RosLink`` or ``worker.robot.dds.DdsLink``;
+        session: the pool's zenoh session (stop and ready keys)."""
+        self.setup, self.stop, self.say, self.link = setup, stop, say, link
+        self._cmd_type = CMD_TYPES[setup.cmd_type]
+        self._cmd = link.publisher(setup.cmd, self._cmd_type)
         self._changed = threading.Condition()
         self._slots: dict[str, _Slot] = {}
         readings = setup.ranges or (setup.scan,)
@@ -116,15 +148,18 @@ class RobotBackend:
         self._types = dict(kinds)
         for topic, _ in kinds:
             self._slots[topic] = _Slot()
+        self._arrivals: list[float] = []  # the first readings' arrival times (monotonic s): the scan rate
         self.link.subscribe(
             {
                 topic: (msgtype, lambda data, topic=topic: self._arrive(topic, data))
                 for topic, msgtype in kinds
             }
         )
+        self.stale = setup.stale if setup.stale is not None else MIN_STALE
         self._operator_stop = False
         self._hold = False
         self._ready = False
+        self._stamp = 0.0  # robot time (s) of the latest reading used: the command's stamp
         self._subs = [
             session.declare_subscriber(robot_key(namespace, setup.robot, "stop"), self._on_stop),
             session.declare_subscriber(robot_key(namespace, setup.robot, "ready"), self._on_ready),
@@ -141,24 +176,27 @@ class RobotBackend:
         if sys.stdin is not None and sys.stdin.isatty():
             threading.Thread(target=self._read_terminal, daemon=True).start()
 
-    # -- zenoh callbacks ----------------------------------------------------------------------
+    # -- callbacks (zenoh's or rclpy's threads) -------------------------------------------------
 
     def _arrive(self, topic: str, data: bytes) -> None:
         with self._changed:
             slot = self._slots[topic]
             slot.data, slot.arrived, slot.count = data, time.monotonic(), slot.count + 1
+            if topic == self._reading_topics[-1] and len(self._arrivals) < RATE_SAMPLES:
+                self._arrivals.append(slot.arrived)
             self._changed.notify_all()
 
     def _on_stop(self, _sample: zenoh.Sample) -> None:
         self.halt()
         with self._changed:
             self._operator_stop = self._hold = True
+            self._ready = False  # a ready sent before the stop does not answer it
             self._changed.notify_all()
         self.say(f"robot {self.setup.robot}: stopped by the operator")
 
-    def _on_ready(self, _sample: zenoh.Sample) -> None:
+    def _on_ready(self, _sample: zenoh.Sample | None) -> None:
         with self._changed:
-            self._ready = True
+            self._ready = True  # kept until a reset takes it
             self._changed.notify_all()
 
     def _read_terminal(self) -> None:
@@ -167,10 +205,15 @@ class RobotBackend:
 
     # -- safety -------------------------------------------------------------------------------
 
+    def _command(self, v: float, w: float) -> object:
+        if self._cmd_type == messages.TWIST:
+            return messages.twist(v, w)
+        return messages.twist_stamped(self._stamp, self.setup.base_frame, v, w)
+
     def halt(self) -> None:
-        """Publish a zero Twist (safe from any thread)."""
+        """Publish a zero command that is never dropped (safe from any thread)."""
         with contextlib.suppress(zenoh.ZError):  # the session is closing: nothing more can be sent
-            self._twist(messages.twist(0.0, 0.0))
+            self._cmd(self._command(0.0, 0.0), final=True)
 
     def status(self) -> dict:
         """The info reply's robot fields (docs/protocol.md §6)."""
@@ -179,6 +222,7 @@ class RobotBackend:
             "state": self.state,
             "trial_step": self.trial_step,
             "trial_max_steps": self.trial_max_steps,
+            "arena": self.setup.arena,
         }
 
     def close(self) -> None:
@@ -193,9 +237,15 @@ class RobotBackend:
         wanted = [*self._reading_topics, self.setup.odom]
         return [t for t in wanted if self._slots[t].count == 0]
 
+    def _where(self, topic: str) -> str:
+        return f"{self.link.name(topic)} ({self._types[topic]}, {self.link.where(topic, self._types[topic])})"
+
     def warm_up(self) -> None:
-        """Load the inference kernels, then wait until the robot is heard on its range and odometry
-        topics (on a stop: return at once)."""
+        """Load the inference kernels, wait until the robot is heard on its range and odometry topics
+        (on a stop: return at once), check the scan covers every sensor and time its rate.
+
+        MessageError (the robot stopped first) if the scan cannot serve the sensors.
+        """
         FuzzyController(np.ones((1, 6), dtype=np.int64)).steer(np.ones(5))
         FuzzyController(np.ones((1, 6), dtype=np.int64)).strengths(np.ones(5))
         next_notice = time.monotonic() + 1.0  # a robot that is up answers within a second
@@ -204,14 +254,42 @@ class RobotBackend:
                 now = time.monotonic()
                 if now >= next_notice:
                     for topic in self._missing():
-                        self.say(
-                            f"robot {self.setup.robot}: waiting for {self.link.name(topic)} "
-                            f"({self._types[topic]}, zenoh key {self.link.key(topic, self._types[topic])})"
-                        )
+                        self.say(f"robot {self.setup.robot}: waiting for {self._where(topic)}")
                     next_notice = now + WAIT_NOTICE
                 self._changed.wait(0.2)
-        if not self.stop.is_set():
-            self.say(f"robot {self.setup.robot}: heard the robot; joining the pool")
+            deadline = time.monotonic() + 3.0
+            while (
+                len(self._arrivals) < RATE_SAMPLES and time.monotonic() < deadline and not self.stop.is_set()
+            ):
+                self._changed.wait(0.1)
+        if self.stop.is_set():
+            return
+        try:
+            self._read(Robot())
+        except MessageError:
+            self.halt()
+            raise
+        rate = ""
+        if len(self._arrivals) >= 2:
+            period = float(np.median(np.diff(self._arrivals)))
+            rate = f", readings at {1 / period:.1f} Hz" if period > 0 else ""
+            if self.setup.stale is None:
+                self.stale = max(MIN_STALE, STALE_PERIODS * period)
+        how = (
+            "--stale"
+            if self.setup.stale is not None
+            else f"--stale default: {STALE_PERIODS} periods, >= {MIN_STALE:g} s"
+        )
+        self.say(
+            f"robot {self.setup.robot}: heard the robot{rate}; stale after {self.stale:.2f} s ({how}); "
+            "joining the pool"
+        )
+        if not self._cmd.matched():
+            self.say(f"robot {self.setup.robot}: note: nothing subscribes to {self._where_cmd()} yet")
+
+    def _where_cmd(self) -> str:
+        s = self.setup
+        return f"{self.link.name(s.cmd)} ({self._cmd_type}, {self.link.where(s.cmd, self._cmd_type)})"
 
     # -- one candidate ------------------------------------------------------------------------
 
@@ -219,9 +297,16 @@ class RobotBackend:
         """Per candidate a TrialResult, or the trial's one-line error.
 
         ``abandon`` is not polled: a robot trial stops on the worker's stop event itself.
+        Retryable (the robot stopped) when nothing listens on the command topic.
         """
         if self.stop.is_set():
             raise Retryable(f"robot worker for {self.setup.robot} is shutting down")
+        if not arena_accepts(self.setup.arena, req.maze, req.start):
+            start = req.start or req.maze.default_start
+            raise ValueError(
+                f"robot {self.setup.robot} stands in arena {describe_arena(self.setup.arena)}, "
+                f"not in maze {req.maze.name} (start {start}): refused"
+            )
         outcomes = []
         for i in range(len(req.rule_sets)):
             error = check_candidate(req, i)
@@ -230,15 +315,31 @@ class RobotBackend:
                 continue
             try:
                 self._reset(req)
+                self._check_listened()
                 outcomes.append(self._trial(req, i))
             except (TrialFailed, MessageError, ServiceError) as exc:
                 self.halt()  # before anything else
                 self.say(f"robot {self.setup.robot}: trial failed: {exc}")
                 outcomes.append(f"robot {self.setup.robot}: {exc}")
+            except Retryable as exc:
+                self.halt()
+                self.say(f"robot {self.setup.robot}: {exc}")
+                raise
             finally:
                 self.halt()
                 self.state, self.trial_step = "idle", 0
         return outcomes
+
+    def _check_listened(self) -> None:
+        """Retryable, naming the topic and type, if no subscription of the command's type listens."""
+        deadline = time.monotonic() + MATCH_WAIT
+        while not self._cmd.matched():
+            if time.monotonic() >= deadline or self.stop.is_set():
+                raise Retryable(
+                    f"nothing subscribes to {self._where_cmd()}: the base would not move "
+                    "(is --cmd / --cmd-type what the base listens to?)"
+                )
+            time.sleep(0.1)
 
     def _wait_ready(self, where: str) -> None:
         self.say(
@@ -250,12 +351,13 @@ class RobotBackend:
                 if self.stop.is_set():
                     raise Retryable(f"robot worker for {self.setup.robot} is shutting down")
                 self._changed.wait(0.2)
+            self._ready = False
 
     def _reset(self, req: Request) -> None:
         self.state = "resetting"
         self.halt()
         with self._changed:
-            self._ready = self._operator_stop = False
+            self._operator_stop = False
         start = req.start or req.maze.default_start
         where = f"{req.maze.name}/{start} {req.maze.start_pose(req.start)}"
         if self._reset_call is None or self._hold:
@@ -270,7 +372,7 @@ class RobotBackend:
     def _next_reading(self, since: dict[str, int], last: float) -> None:
         """Wait (holding the condition) for every range topic to be new since ``since``; TrialFailed
         if the range data or odometry goes stale, on an operator stop or on shutdown."""
-        stale = self.setup.stale
+        stale = self.stale
         while True:
             if self._operator_stop:
                 raise TrialFailed("stopped by the operator")
@@ -294,29 +396,54 @@ class RobotBackend:
             deadline = min(last, odom.arrived) + stale  # the first moment something is stale
             self._changed.wait(min(0.05, max(deadline - now, 0.0) + 1e-3))
 
-    def _read(self, req: Request) -> tuple:
-        """Decode the latest readings: (five distances, nearest range, stamp s, pose, bumper)."""
-        s, robot = self.setup, req.robot
+    def _paired_odometry(self, t: float, arrived: float, used: float | None) -> messages.Pose:
+        """The odometry that goes with the reading of stamp ``t`` (s) that arrived at ``arrived``: the
+        latest one stamped at ``t`` or later, or (clocks apart) one that arrived after the reading and
+        is newer than the last one used. Waits for it up to ``stale``; TrialFailed beyond."""
+        topic = self.setup.odom
+        name = self.link.name(topic)
+        give_up = time.monotonic() + self.stale
+        with self._changed:
+            while True:
+                slot = self._slots[topic]
+                pose = messages.pose_of(messages.decode(slot.data, messages.ODOMETRY, name))
+                if pose.t >= t or (slot.arrived > arrived and (used is None or pose.t > used)):
+                    return pose
+                if self._operator_stop:
+                    raise TrialFailed("stopped by the operator")
+                if self.stop.is_set():
+                    raise Retryable(f"robot worker for {self.setup.robot} is shutting down")
+                now = time.monotonic()
+                if now >= give_up:
+                    raise TrialFailed(
+                        f"odometry {name} is stale (none at or after the reading of {t:.3f} s "
+                        f"within --stale {self.stale:g} s)"
+                    )
+                self._changed.wait(min(0.05, give_up - now))
+
+    def _read(self, robot) -> tuple[np.ndarray, float, float]:
+        """Decode the latest range readings: (five distances m, nearest range m, stamp s)."""
+        s = self.setup
         if s.ranges:
             msgs = [messages.decode(self._slots[t].data, messages.RANGE, self.link.name(t)) for t in s.ranges]
-            distances = messages.clamp_ranges(
-                [m.range for m in msgs],
-                min(m.min_range for m in msgs),
-                min(m.max_range for m in msgs),
-                robot.max_range,
+            distances = np.array([messages.range_distance(m, robot.max_range) for m in msgs])
+            return (
+                distances,
+                float(distances.min()),
+                max(messages.stamp_seconds(m.header.stamp) for m in msgs),
             )
-            nearest = float(distances.min())
-            t = max(messages.stamp_seconds(m.header.stamp) for m in msgs)
-        else:
-            scan = messages.decode(self._slots[s.scan].data, messages.LASER_SCAN, self.link.name(s.scan))
-            distances = messages.beams(scan, robot.sensor_angles, robot.max_range)
-            nearest = messages.nearest(scan, robot.max_range)
-            t = messages.stamp_seconds(scan.header.stamp)
-        odom = messages.decode(self._slots[s.odom].data, messages.ODOMETRY, self.link.name(s.odom))
-        bumper = False
-        if s.bumper and self._slots[s.bumper].data is not None:
-            bumper = messages.decode(self._slots[s.bumper].data, messages.BOOL, self.link.name(s.bumper)).data
-        return distances, nearest, t, messages.pose_of(odom), bool(bumper)
+        name = self.link.name(s.scan)
+        scan = messages.decode(self._slots[s.scan].data, messages.LASER_SCAN, name)
+        distances, nearest = messages.scan_readings(
+            scan, robot.sensor_angles, robot.max_range, name, math.radians(s.beam_window), s.laser_yaw
+        )
+        return distances, nearest, messages.stamp_seconds(scan.header.stamp)
+
+    def _bumper(self) -> bool:
+        s = self.setup
+        if not s.bumper or self._slots[s.bumper].data is None:
+            return False
+        return bool(messages.decode(self._slots[s.bumper].data, messages.BOOL, self.link.name(s.bumper)).data)
 
     def _trial(self, req: Request, index: int):
         trial = RobotTrial(
@@ -333,24 +460,36 @@ class RobotBackend:
         started = time.monotonic()
         with self._changed:
             since = {t: self._slots[t].count for t in self._reading_topics}
-        last, used = time.monotonic(), None
+        last, used, used_odom = time.monotonic(), None, None
+        first_pose = None
+        moved = 0.0
         self.control_times = []
         while True:
             with self._changed:
                 self._next_reading(since, last)
                 since = {t: self._slots[t].count for t in self._reading_topics}
                 arrived = max(self._slots[t].arrived for t in self._reading_topics)
-            reading = self._read(req)
-            if used is not None and reading[2] <= used:
+            distances, nearest, t = self._read(req.robot)
+            if used is not None and t <= used:
                 continue  # the same reading again (a robot may repeat its last one): not a new step
-            last, used = time.monotonic(), reading[2]
-            out = trial.step(*reading)
+            pose = self._paired_odometry(t, arrived, used_odom)
+            last, used, used_odom = time.monotonic(), t, pose.t
+            first_pose = first_pose or pose
+            turned = abs(math.remainder(pose.yaw - first_pose.yaw, math.tau))
+            moved = max(moved, math.hypot(pose.x - first_pose.x, pose.y - first_pose.y), turned)
+            out = trial.step(distances, nearest, t, pose, self._bumper())
             if out is None:
                 break
-            self._twist(messages.twist(*out))
+            self._stamp = t
+            self._cmd(self._command(*out))
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()
+        if not trial.collided and trial.steps >= STILL_STEPS and moved < STILL:
+            raise TrialFailed(
+                f"odometry {self.link.name(self.setup.odom)} never moved in {trial.steps} steps while "
+                f"{self._where_cmd()} was commanded: the base does not obey it (wrong --cmd or --cmd-type?)"
+            )
         result = trial.result(time.monotonic() - started)
         self.say(f"robot {self.setup.robot}: {result.summary(req.robot)}, {result.wall_time:.1f} s wall")
         return result

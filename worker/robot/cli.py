@@ -13,7 +13,11 @@ import threading
 from shared import zenoh_config
 from shared.protocol import DEFAULT_NAMESPACE, PROTOCOL_VERSION, WorkerInfo, check_name
 
-ROS_MODES = ("bridge", "rmw")
+BEAM_WINDOW_DEG = 3.0
+"""``--beam-window``'s default (``shared.ros.messages.BEAM_WINDOW_DEG``; kept here for a light --help)."""
+
+ROS_MODES = ("bridge", "rmw", "dds")
+"""``--ros`` (``worker.robot.link.MODES``, kept here so ``animat --help`` imports no ROS code)."""
 
 
 def _positive(what: str):
@@ -35,9 +39,39 @@ def _ros_arguments(p: argparse.ArgumentParser) -> None:
         "--ros",
         choices=ROS_MODES,
         default="bridge",
-        help="how ROS 2 reaches zenoh: zenoh-bridge-ros2dds or rmw_zenoh (default bridge)",
+        help="how the robot's ROS 2 is reached: zenoh-bridge-ros2dds on the robot (bridge), rmw_zenoh "
+        "(rmw), or a ROS 2 node of animat's own through rclpy, over the robot's DDS (dds; needs "
+        "animat[ros] or a sourced ROS 2) (default bridge)",
     )
-    p.add_argument("--domain", type=int, default=0, help="ROS domain id, with --ros rmw (default 0)")
+    p.add_argument(
+        "--domain",
+        type=int,
+        help="ROS domain id, with --ros rmw or dds (default: $ROS_DOMAIN_ID, else 0)",
+    )
+
+
+def _cmd_type_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--cmd-type",
+        choices=("twist", "twist-stamped"),
+        default="twist",
+        help="the command message: geometry_msgs/msg/Twist, or TwistStamped (ros2_control's "
+        "diff_drive_controller in Jazzy, TurtleBot4) (default twist)",
+    )
+
+
+def _domain(args: argparse.Namespace) -> int | None:
+    """The ROS domain: --domain, else None for dds (rclpy reads ROS_DOMAIN_ID), else $ROS_DOMAIN_ID or 0."""
+    if args.domain is not None:
+        if args.domain < 0:
+            raise ValueError(f"--domain must be 0 or more, got {args.domain}")
+        return args.domain
+    if args.ros == "dds":
+        return None
+    text = os.environ.get("ROS_DOMAIN_ID", "") or "0"
+    if not text.isdigit():
+        raise ValueError(f"ROS_DOMAIN_ID must be a number, got {text!r}")
+    return int(text)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -56,7 +90,35 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="five sensor_msgs/msg/Range topics (front,left45,left90,right45,right90) instead of --scan",
     )
     p.add_argument("--odom", default="odom", help="nav_msgs/msg/Odometry topic (default odom)")
-    p.add_argument("--cmd", default="cmd_vel", help="geometry_msgs/msg/Twist command topic (default cmd_vel)")
+    p.add_argument("--cmd", default="cmd_vel", help="the command topic (default cmd_vel)")
+    _cmd_type_argument(p)
+    p.add_argument(
+        "--base-frame",
+        default="base_link",
+        help="frame_id of a TwistStamped command (default base_link)",
+    )
+    p.add_argument(
+        "--beam-window",
+        type=_positive("--beam-window"),
+        default=BEAM_WINDOW_DEG,
+        metavar="DEG",
+        help="each sensor reads the valid beam nearest its angle within ±DEG degrees, else its maximum "
+        f"range (default {BEAM_WINDOW_DEG:g})",
+    )
+    p.add_argument(
+        "--laser-yaw",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="the laser frame's yaw on the base, counter-clockwise (default 0: aligned)",
+    )
+    p.add_argument(
+        "--arena",
+        metavar="MAZE",
+        help="the built-in maze or maze file the robot stands in: the worker takes only its trials "
+        "(default: any maze)",
+    )
+    p.add_argument("--arena-start", metavar="S", help="with --arena: the one start the robot is put at")
     p.add_argument("--bumper", help="std_msgs/msg/Bool bumper topic (default: none)")
     p.add_argument(
         "--stop-distance",
@@ -75,9 +137,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--stale",
         type=_positive("--stale"),
-        default=0.5,
         metavar="S",
-        help="range data or odometry older than S seconds stops the robot and fails the trial (default 0.5)",
+        help="range data or odometry older than S seconds stops the robot and fails the trial "
+        "(default: 3 periods of the scan rate measured at start, at least 0.5)",
     )
     p.add_argument(
         "--max-speed", type=_positive("--max-speed"), metavar="M/S", help="clamp linear.x (default: none)"
@@ -120,6 +182,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--scan-rays", type=int, default=360, metavar="N", help="LaserScan beams over 360° (default 360)"
     )
+    _cmd_type_argument(p)
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_robot_sim)
 
@@ -149,23 +212,38 @@ def _signals(stop: threading.Event, also: list) -> None:
 
 
 def cmd_robot_worker(args: argparse.Namespace) -> int:
-    from worker.robot.backend import RobotBackend, RobotSetup
+    from shared.maze import Maze
+    from shared.protocol import arena_of
+    from worker.robot.backend import NODE, RobotBackend, RobotSetup
+    from worker.robot.link import open_link
     from worker.robot.trial import Limits
     from worker.serve import Worker
 
     check_name("robot", args.robot)
+    if args.arena_start and not args.arena:
+        raise ValueError("--arena-start needs --arena")
+    arena = ""
+    if args.arena:
+        maze = Maze.resolve(args.arena)
+        maze.start_pose(args.arena_start)
+        arena = arena_of(maze, args.arena_start)
     ranges = tuple(t for t in args.ranges.split(",")) if args.ranges else ()
     setup = RobotSetup(
         robot=args.robot,
         mode=args.ros,
-        domain=args.domain,
+        domain=_domain(args),
         scan=args.scan,
         ranges=ranges,
         odom=args.odom,
         cmd=args.cmd,
+        cmd_type=args.cmd_type,
+        base_frame=args.base_frame,
         bumper=args.bumper,
         reset=args.reset,
         stale=args.stale,
+        beam_window=args.beam_window,
+        laser_yaw=args.laser_yaw,
+        arena=arena,
         limits=Limits(
             max_speed=args.max_speed or float("inf"),
             max_turn_rate=args.max_turn_rate or float("inf"),
@@ -185,13 +263,14 @@ def cmd_robot_worker(args: argparse.Namespace) -> int:
     except zenoh_config.Stopped:
         return 0
     with session:
-        backend = RobotBackend(session, setup, args.namespace, stop)
+        link = open_link(setup.mode, session, setup.robot, NODE, setup.domain)
+        backend = RobotBackend(session, link, setup, args.namespace, stop)
         halts.append(backend.halt)
         atexit.register(backend.halt)
         try:
             backend.warm_up()
             if not stop.is_set():
-                info = WorkerInfo(worker_id, backend.kind, 1, PROTOCOL_VERSION, host)
+                info = WorkerInfo(worker_id, backend.kind, 1, PROTOCOL_VERSION, host, arena)
                 Worker(session, info, backend, args.namespace).serve(stop)
         finally:
             backend.close()
@@ -201,30 +280,31 @@ def cmd_robot_worker(args: argparse.Namespace) -> int:
 
 def cmd_robot_sim(args: argparse.Namespace) -> int:
     from shared.maze import Maze
+    from shared.ros import messages
+    from worker.robot.link import open_link
+    from worker.robot.standin import NODE as SIM_NODE
     from worker.robot.standin import StandIn
 
     check_name("robot", args.robot)
     maze = Maze.resolve(args.maze)
     maze.start_pose(args.start)
+    domain = _domain(args)
     stop = threading.Event()
     _signals(stop, [])
-    config = zenoh_config.config_or_local_router(args)
+    session = None
+    if args.ros != "dds":  # a dds stand-in is a ROS 2 robot of its own: no zenoh at all
+        config = zenoh_config.config_or_local_router(args)
+        try:
+            session = zenoh_config.open_session(
+                config, wait=None, what=f"robot-sim {args.robot}", stop=stop.is_set
+            )
+        except zenoh_config.Stopped:
+            return 0
+    cmd_type = messages.TWIST if args.cmd_type == "twist" else messages.TWIST_STAMPED
     try:
-        session = zenoh_config.open_session(
-            config, wait=None, what=f"robot-sim {args.robot}", stop=stop.is_set
-        )
-    except zenoh_config.Stopped:
-        return 0
-    with session:
+        link = open_link(args.ros, session, args.robot, SIM_NODE, domain)
         robot = StandIn(
-            session,
-            args.robot,
-            maze,
-            args.start,
-            args.ros,
-            args.domain,
-            None if args.lockstep else args.rate,
-            args.scan_rays,
+            link, maze, args.start, None if args.lockstep else args.rate, args.scan_rays, None, cmd_type
         )
         clock = "lockstep (one step per cmd_vel)" if args.lockstep else f"{args.rate:g}x real time"
         start = args.start or maze.default_start
@@ -233,12 +313,15 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
                 stop,
                 lambda: print(
                     f"robot-sim {args.robot}: {maze.name}/{start}, {clock}, {args.scan_rays}-beam scan, "
-                    f"ROS over {args.ros}",
+                    f"{cmd_type} on {link.name('cmd_vel')}, ROS over {args.ros}",
                     flush=True,
                 ),
             )
         finally:
             robot.close()
+    finally:
+        if session is not None:
+            session.close()
     return 0
 
 

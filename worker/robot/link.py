@@ -14,14 +14,30 @@ import contextlib
 import itertools
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import zenoh
 
 from shared.ros import messages, names
 
+MODES = ("bridge", "rmw", "dds")
+"""``--ros``: zenoh-bridge-ros2dds, rmw_zenoh, or a ROS 2 node of its own through rclpy."""
+
 
 class ServiceError(RuntimeError):
     """A service call that got no good answer; the text names the service."""
+
+
+@dataclass(frozen=True)
+class Publisher:
+    """Publishes on one topic: ``publish(msg)``, ``publish(msg, final=True)`` for a message that must
+    get through (a stop); ``matched()``: does a subscription of the same type listen?"""
+
+    publish: Callable[..., None]
+    matched: Callable[[], bool]
+
+    def __call__(self, msg: object, final: bool = False) -> None:
+        self.publish(msg, final)
 
 
 class RosLink:
@@ -56,7 +72,7 @@ class RosLink:
     def _token(self, key: str) -> None:
         self._declared.append(self.session.liveliness().declare_token(key))
 
-    def _entity(self, kind: str, topic: str, msgtype: str) -> bytes:
+    def _entity(self, kind: str, topic: str, msgtype: str, qos: str = names.DEFAULT_QOS) -> bytes:
         """Declare an rmw entity's token; its GID (or no bytes in bridge mode)."""
         if self.mode != names.RMW:
             return b""
@@ -70,67 +86,67 @@ class RosLink:
             self.node,
             self.name(topic),
             msgtype,
+            qos,
         )
         self._token(token)
         return names.gid(token)
 
-    def publisher(self, topic: str, msgtype: str) -> Callable[[object], None]:
-        """A function that publishes one message of ``msgtype`` on ``topic``."""
-        pub = self.session.declare_publisher(
-            self.key(topic, msgtype), congestion_control=zenoh.CongestionControl.BLOCK
-        )
+    def where(self, topic: str, msgtype: str) -> str:
+        """Where ``topic`` lives, for messages: its zenoh key."""
+        return f"zenoh key {self.key(topic, msgtype)}"
+
+    def publisher(self, topic: str, msgtype: str, best_effort: bool = False) -> Publisher:
+        """A :class:`Publisher` of ``msgtype`` on ``topic``.
+
+        Samples go with congestion control DROP, as rmw_zenoh sends a keep-last
+        topic (a stalled link never stalls the control loop); a ``final`` one
+        (the zero command that stops the robot) goes with BLOCK, so it is never
+        dropped.
+        """
+        key = self.key(topic, msgtype)
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
         self._declared.append(pub)
-        gid = self._entity("MP", topic, msgtype)
+        gid = self._entity("MP", topic, msgtype, names.SENSOR_DATA_QOS if best_effort else names.DEFAULT_QOS)
         sequence = itertools.count(1)
         lock = threading.Lock()
+        name = self.name(topic)
 
-        def publish(msg: object) -> None:
+        def publish(msg: object, final: bool = False) -> None:
             data = messages.encode(msg, msgtype)
             with lock:
-                if gid:
-                    pub.put(data, attachment=names.attachment(next(sequence), gid))
+                extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
+                if final:
+                    self.session.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK, **extra)
                 else:
-                    pub.put(data)
+                    pub.put(data, **extra)
 
-        return publish
+        def matched() -> bool:
+            if self.mode == names.BRIDGE:  # the bridge subscribes on zenoh for each DDS reader
+                return bool(pub.matching_status.matching)
+            pattern = names.subscription_pattern(self.domain, name, msgtype)
+            return any(r.ok is not None for r in self.session.liveliness().get(pattern, timeout=1.0))
 
-    def subscribe(self, topics: dict[str, tuple[str, Callable[[bytes], None]]]) -> None:
-        """For each ``topic: (msgtype, on_data)``, call ``on_data(cdr_bytes)`` (on zenoh's thread) per sample.
+        return Publisher(publish, matched)
 
-        Topics under one namespace share one zenoh subscriber on ``prefix/**``, so
-        their samples arrive in the order the robot sent them (separate
-        subscribers' callbacks may run out of order: a scan before the odometry
-        published ahead of it).
-        """
-        by_key = {self.key(t, msgtype): on_data for t, (msgtype, on_data) in topics.items()}
-        for topic, (msgtype, _) in topics.items():
-            self._entity("MS", topic, msgtype)
-        chunks = 1 if self.mode == names.BRIDGE else 2  # the namespace's first chunk (after the domain)
-        heads = {"/".join(key.split("/")[:chunks]) for key in by_key}
-        if len(heads) == 1:
-            (head,) = heads
-
-            def route(sample: zenoh.Sample) -> None:
-                on_data = by_key.get(str(sample.key_expr))
-                if on_data is not None:
-                    on_data(sample.payload.to_bytes())
-
-            self._declared.append(self.session.declare_subscriber(f"{head}/**", route))
-            return
-        for key, on_data in by_key.items():
-            self._declared.append(
-                self.session.declare_subscriber(key, lambda sample, f=on_data: f(sample.payload.to_bytes()))
+    def subscribe(
+        self, topics: dict[str, tuple[str, Callable[[bytes], None]]], reliable: bool = False
+    ) -> None:
+        """For each ``topic: (msgtype, on_data)``, call ``on_data(cdr_bytes)`` (on zenoh's thread) per
+        sample; one subscriber on each topic's exact key, nothing else of the robot. The tokens
+        advertise the sensor-data profile unless ``reliable``."""
+        for topic, (msgtype, on_data) in topics.items():
+            self._entity("MS", topic, msgtype, names.DEFAULT_QOS if reliable else names.SENSOR_DATA_QOS)
+            # On zenoh's own receiving thread (indirect=False), not one Python thread per subscriber, so
+            # samples of different topics are taken in the order the robot sent them: a bumper or
+            # odometry published before a scan is never read after it.
+            handler = zenoh.handlers.Callback(
+                lambda sample, f=on_data: f(sample.payload.to_bytes()), indirect=False
             )
+            self._declared.append(self.session.declare_subscriber(self.key(topic, msgtype), handler))
 
     def client(self, service: str) -> Callable[[float], None]:
-        """A function calling the std_srvs/srv/Empty service ``service``; ServiceError if unanswered.
-
-        In rmw mode the query's key leaves the type hash as ``*``, so it reaches
-        the server whatever hash its ROS distribution computed.
-        """
+        """A function calling the std_srvs/srv/Empty service ``service``; ServiceError if unanswered."""
         key = self.key(service, messages.EMPTY_SERVICE)
-        if self.mode == names.RMW:
-            key = key.rsplit("/", 1)[0] + "/*"
         gid = self._entity("SC", service, messages.EMPTY_SERVICE)
         sequence = itertools.count(1)
         request = messages.encode(messages.empty_request(), messages.EMPTY_REQUEST)
@@ -169,3 +185,13 @@ class RosLink:
             with contextlib.suppress(zenoh.ZError):  # already gone with its session
                 entity.undeclare()
         self._declared.clear()
+
+
+def open_link(mode: str, session: zenoh.Session | None, namespace: str, node: str, domain: int | None):
+    """The robot side of a worker or stand-in: a :class:`RosLink` on ``session`` (bridge, rmw), or a
+    ``worker.robot.dds.DdsLink`` (dds; domain None: ``ROS_DOMAIN_ID``)."""
+    if mode == "dds":
+        from worker.robot.dds import DdsLink
+
+        return DdsLink(namespace, node, domain)
+    return RosLink(session, mode, namespace, node, 0 if domain is None else domain)

@@ -2,7 +2,7 @@
 
 It publishes, under the robot's namespace, ``scan`` (sensor_msgs/msg/LaserScan,
 N beams over 360°, beam 0 straight ahead, range_max the robot's sensor range,
-inf where nothing is in range), ``odom`` (nav_msgs/msg/Odometry, frame ``odom``
+read where nothing is in range), ``odom`` (nav_msgs/msg/Odometry, frame ``odom``
 = the start pose), ``bumper`` (std_msgs/msg/Bool: the body touches a wall or
 obstacle; the base then stays put until a reset) and ``clock``
 (rosgraph_msgs/msg/Clock, its own time); it obeys ``cmd_vel``
@@ -28,12 +28,10 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-import zenoh
 
 from shared.maze import Maze
 from shared.ros import messages
 from shared.sim import Robot, drive
-from worker.robot.link import RosLink
 
 NODE = "animat_robot_sim"
 CMD_TIMEOUT = 0.5
@@ -57,16 +55,17 @@ class StandIn:
 
     def __init__(
         self,
-        session: zenoh.Session,
-        name: str,
+        link,
         maze: Maze,
         start: str | None = None,
-        mode: str = "bridge",
-        domain: int = 0,
         rate: float | None = 1.0,
         rays: int = 360,
         robot: Robot | None = None,
+        cmd_type: str = messages.TWIST,
     ) -> None:
+        """link: a ``worker.robot.link.RosLink`` or ``worker.robot.dds.DdsLink`` in the robot's namespace;
+        cmd_type: the one command message the base obeys (Twist, or TwistStamped as ros2_control's
+        diff_drive_controller in Jazzy)."""
         if rays < 1:
             raise ValueError(f"--scan-rays must be positive, got {rays}")
         if rate is not None and not rate > 0:
@@ -76,16 +75,19 @@ class StandIn:
         self.origin = maze.start_pose(start)
         if maze.collides(self.origin[0], self.origin[1], robot.radius):
             raise ValueError(f"{maze.name}: start {self.origin} is within the robot radius of a wall")
-        self.link = RosLink(session, mode, name, NODE, domain)
+        self.link = link
         self.angles = 2 * math.pi * np.arange(rays) / rays
         self._pub = {
             "clock": self.link.publisher("clock", messages.CLOCK),
-            "odom": self.link.publisher("odom", messages.ODOMETRY),
             "bumper": self.link.publisher("bumper", messages.BOOL),
-            "scan": self.link.publisher("scan", messages.LASER_SCAN),
+            "odom": self.link.publisher("odom", messages.ODOMETRY),
+            "scan": self.link.publisher("scan", messages.LASER_SCAN, best_effort=True),
         }
         self._events: queue.Queue = queue.Queue()
-        self.link.subscribe({"cmd_vel": (messages.TWIST, lambda data: self._events.put(("cmd", data)))})
+        self.cmd_type = cmd_type
+        self.link.subscribe(
+            {"cmd_vel": (cmd_type, lambda data: self._events.put(("cmd", data)))}, reliable=True
+        )
         self.link.service("reset_positions", self._request_reset)
         self.t = 0.0
         self.cmd = (0.0, 0.0, -math.inf)  # v m/s, ω rad/s, when (robot clock s)
@@ -115,16 +117,18 @@ class StandIn:
         self.collided = self.maze.collides(self.pose[0], self.pose[1], self.robot.radius)
 
     def publish(self) -> None:
-        """The robot's readings now: clock, odometry, bumper, then the scan (a worker steps on it)."""
+        """The robot's readings now: clock, bumper, odometry, then the scan (a worker steps on it).
+
+        A beam that sees nothing within the sensor's range reads range_max, as the simulator's
+        sensor does (a valid reading: the worker discards NaN, ±inf and readings out of range)."""
         t = self.t
         self._pub["clock"](messages.clock(t))
-        self._pub["odom"](messages.odometry(t, *relative(self.origin, self.pose), *self.velocity))
         self._pub["bumper"](messages.boolean(self.collided))
+        self._pub["odom"](messages.odometry(t, *relative(self.origin, self.pose), *self.velocity))
         max_range = self.robot.max_range
         x, y, h = (np.full(len(self.angles), v) for v in self.pose)
         d = self.maze.sense(x, y, h + self.angles, (0.0,), max_range)[:, 0]
-        ranges = np.where(d >= max_range, np.inf, d)
-        self._pub["scan"](messages.laser_scan(t, ranges, 0.0, max_range))
+        self._pub["scan"](messages.laser_scan(t, np.minimum(d, max_range), 0.0, max_range))
 
     def _handle(self, event: tuple, lockstep: bool) -> None:
         what, data = event
@@ -134,10 +138,12 @@ class StandIn:
             data.set()
             return
         try:
-            msg = messages.decode(data, messages.TWIST, self.link.name("cmd_vel"))
+            msg = messages.decode(data, self.cmd_type, self.link.name("cmd_vel"))
         except messages.MessageError as exc:
             print(f"animat robot-sim: {exc}; ignored", flush=True)
             return
+        if self.cmd_type == messages.TWIST_STAMPED:
+            msg = msg.twist
         self.cmd = (msg.linear.x, msg.angular.z, self.t)
         if lockstep:
             self.step(msg.linear.x, msg.angular.z)
