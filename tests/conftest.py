@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import os
+import random
 import signal
 import subprocess
+import tempfile
 import time
 import uuid
 
@@ -17,6 +20,12 @@ from shared.protocol import alive_pattern
 from tests.helpers import spawn
 
 _ids = itertools.count()
+
+# ROS 2 (tests/test_ros_graph.py and every process it starts): DDS discovery stays on this host, in a
+# domain of this run's own so two runs side by side never meet, and rclpy's logs stay out of ~/.ros.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="animat-ros-log-"))
 
 
 @pytest.fixture(scope="module")

@@ -89,7 +89,7 @@ class DdsLink:
 
     def where(self, topic: str, msgtype: str) -> str:
         """Where ``topic`` lives, for messages: its DDS topic and the domain."""
-        return f"DDS topic rt{self.name(topic)}, domain {self.node.get_domain_id()}"
+        return f"DDS topic rt{self.name(topic)}, domain {self.context.get_domain_id()}"
 
     def _reliable(self, depth: int = 10):
         q = self._qos
