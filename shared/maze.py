@@ -18,6 +18,7 @@ a start must lie inside the walls and outside every obstacle.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -165,6 +166,14 @@ class Maze:
         if self.goal is not None:
             doc["goal"] = list(self.goal)
         return doc
+
+    def fingerprint(self) -> str:
+        """The SHA-256 (hex) of the maze's canonical JSON: :meth:`to_dict`, keys sorted, no spaces.
+
+        Equal for equal mazes (name, walls, obstacles, starts, goal), whatever file they came from.
+        """
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()
 
     # -- geometry ---------------------------------------------------------------------------
 

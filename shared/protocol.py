@@ -74,10 +74,9 @@ def info_key(namespace: str, worker_id: str) -> str:
 
 
 def alive_key(namespace: str, info: WorkerInfo) -> str:
-    """The worker's liveliness token: its attributes are key chunks."""
-    return (
-        f"{namespace}/alive/worker/{info.worker_id}/{info.kind}/{info.capacity}/{info.protocol}/{info.host}"
-    )
+    """The worker's liveliness token: its attributes are key chunks, the arena (if any) the 6th."""
+    key = f"{namespace}/alive/worker/{info.worker_id}/{info.kind}/{info.capacity}/{info.protocol}/{info.host}"
+    return f"{key}/{check_name('arena', info.arena)}" if info.arena else key
 
 
 def alive_pattern(namespace: str, worker_id: str = "*") -> str:
@@ -92,25 +91,95 @@ def run_key(namespace: str, run_id: str, what: str = "generation") -> str:
 
 @dataclass(frozen=True)
 class WorkerInfo:
-    """What a worker announces. kind: sim | robot; capacity: candidates per request."""
+    """What a worker announces. kind: sim | robot; capacity: candidates per request; arena: the
+    maze (and start) it stands in, as :func:`arena_of` gives it ("": any maze, as a sim worker)."""
 
     worker_id: str
     kind: str
     capacity: int
     protocol: int
     host: str
+    arena: str = ""
 
     @classmethod
     def from_alive_key(cls, namespace: str, key: str) -> WorkerInfo:
+        """Parse a liveliness key of 5 chunks (no arena) or 6 (the 6th: the arena)."""
         prefix = f"{namespace}/alive/worker/"
         parts = key[len(prefix) :].split("/") if key.startswith(prefix) else []
-        if len(parts) != 5:
+        if len(parts) not in (5, 6) or not all(parts):
             raise ProtocolError(f"not a worker liveliness key: {key}")
-        worker_id, kind, capacity, protocol, host = parts
+        worker_id, kind, capacity, protocol, host, *arena = parts
         try:
-            return cls(worker_id, kind, int(capacity), int(protocol), host)
+            return cls(worker_id, kind, int(capacity), int(protocol), host, *arena)
         except ValueError:
             raise ProtocolError(f"bad capacity or protocol in worker liveliness key: {key}") from None
+
+
+# -- arenas -----------------------------------------------------------------------------------
+#
+# A robot stands in one physical maze, so its worker announces that maze as its arena, and it
+# gets only trials of that maze (docs/protocol.md §1). An arena id is one key chunk:
+#   <name>.<fingerprint>          any start of the maze
+#   <name>.<fingerprint>.<start>  only that start
+# name: the maze's name, every character but letters, digits, '_' and '-' made '_' (so the first
+# '.' ends it); fingerprint: the first 8 hex digits of Maze.fingerprint() (the SHA-256 of the
+# maze's canonical JSON), which tells apart two mazes of one name; start: a key-safe start name.
+
+_FINGERPRINT = 8
+"""Hex digits of the maze's fingerprint in an arena id."""
+
+
+def arena_of(maze: Maze, start: str | None = None) -> str:
+    """The arena id of ``maze`` (any start), or of ``maze`` with ``start`` fixed.
+
+    ValueError (one line) if ``start`` is not one of the maze's starts or not usable in a key.
+    """
+    name = re.sub(r"[^A-Za-z0-9_\-]", "_", maze.name) or "maze"
+    arena = f"{name}.{maze.fingerprint()[:_FINGERPRINT]}"
+    if start is None:
+        return arena
+    maze.start_pose(start)  # MazeError (a ValueError) names the maze's starts
+    if not _NAME.match(start):
+        raise ValueError(
+            f"start {start!r} of maze {maze.name} cannot fix an arena: "
+            "its name may hold only letters, digits and . _ -"
+        )
+    return f"{arena}.{start}"
+
+
+def _arena_parts(arena: str) -> tuple[str, str, str | None] | None:
+    """(name, fingerprint, start or None) of an arena id; None if it is not one."""
+    parts = arena.split(".", 2)
+    hexdigits = re.fullmatch(f"[0-9a-f]{{{_FINGERPRINT}}}", parts[1]) if len(parts) > 1 else None
+    if hexdigits is None or not _NAME.match(arena):
+        return None
+    return parts[0], parts[1], parts[2] if len(parts) == 3 else None
+
+
+def arena_accepts(arena: str, maze: Maze, start: str | None) -> bool:
+    """Whether a worker standing in ``arena`` may run trials of ``maze`` from ``start``.
+
+    "" accepts every trial; an arena of the maze without a start, every start of it; one with a
+    start, that start only (``start`` None: the maze's default start). An id that is not an arena
+    of this encoding accepts nothing. Never raises.
+    """
+    if not arena:
+        return True
+    parts = _arena_parts(arena)
+    if parts is None or f"{parts[0]}.{parts[1]}" != arena_of(maze):
+        return False
+    return parts[2] is None or parts[2] == (maze.default_start if start is None else start)
+
+
+def describe_arena(arena: str) -> str:
+    """An arena in words: ``corridor``, ``corridor (start left)``, ``any maze`` for ""."""
+    if not arena:
+        return "any maze"
+    parts = _arena_parts(arena)
+    if parts is None:
+        return arena
+    name, _, start = parts
+    return name if start is None else f"{name} (start {start})"
 
 
 # -- requests ---------------------------------------------------------------------------------

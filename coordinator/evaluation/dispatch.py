@@ -7,7 +7,10 @@ its own key: work is cut into batches no larger than a worker's capacity, and
 each worker has at most ``max_inflight`` queries outstanding (so it always has
 the next batch queued). A query that errs, times out, ends without an ok reply,
 or whose worker leaves, sends its candidates back to the queue, preferably for
-another worker; late and duplicate replies are ignored.
+another worker; late and duplicate replies are ignored. A robot worker standing in
+another maze than the run's (its arena, docs/protocol.md §1) is no worker of the
+run: it is never sent a trial, and a run with no other worker waits, saying where
+the robots stand (never evaluating in this process instead).
 
 Every result is checked for plausibility, and a sample is re-evaluated on
 another worker or in this process (``coordinator.evaluation.verify``): a worker
@@ -151,7 +154,12 @@ class ZenohEvaluator:
         self.waiting = (
             waiting or f"no {of_kind}worker in namespace {namespace!r} yet: waiting for one to join"
         )
-        self.table = WorkerTable(namespace, say, self.warn, on_quarantine, quarantined, max_faults, kinds)
+        start = spec.start or spec.maze.default_start
+        self._no_arena = f"no {of_kind}worker stands in maze {spec.maze.name} (start {start})"
+        self.table = WorkerTable(
+            namespace, say, self.warn, on_quarantine, quarantined, max_faults, kinds,
+            maze=spec.maze, start=spec.start or None,
+        )  # fmt: skip
         self.verifier = Verifier(spec, self.table, verify_share, probation)
         self._here = InProcessEvaluator(spec)
         self.served_by: list[str] = []
@@ -411,18 +419,24 @@ class ZenohEvaluator:
             self._said_waiting = now
             bound = "" if self.wait_workers is not None else "; --wait-workers S stops waiting after S s"
             untrusted = ", ".join(sorted(self.table.alive))
-            waiting = (
-                f"no worker to trust ({untrusted}: quarantined or id doubled): waiting for one to join"
-                if untrusted
-                else self.waiting
-            )
+            elsewhere = self.table.arenas_elsewhere()
+            if untrusted:
+                waiting = (
+                    f"no worker to trust ({untrusted}: quarantined or id doubled): waiting for one to join"
+                )
+            elif elsewhere:
+                waiting = f"{self._no_arena}: {elsewhere}: waiting for one to join"
+            else:
+                waiting = self.waiting
             self.say(f"{waiting} ({zenoh_config.waited(now - since)} so far{bound})")
         waited = now - since
         if self.wait_workers is not None and waited > self.wait_workers:
             quarantined = "; ".join(f"{w}: {r}" for w, r in sorted(self.table.quarantined.items()))
+            elsewhere = self.table.arenas_elsewhere()
             raise EvaluationError(
                 f"no worker joined within {self.wait_workers:g} s"
                 + (f" (quarantined: {quarantined})" if quarantined else "")
+                + (f" ({self._no_arena}: {elsewhere})" if elsewhere else "")
             )
 
     def _dispatch(self, pending, trusted, rule_sets, seeds, n) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from shared.protocol import describe_arena
+
 EVALUATE_ON = ("sim", "robot", "any")
 """``[run] evaluate_on`` / ``--evaluate-on``: the worker kind that evaluates a run's candidates."""
 
@@ -79,7 +81,8 @@ def worker_activity(worker: dict) -> str:
     """What a worker does now, from its ``info`` reply: a robot's name, state and trial progress.
 
     A robot worker's info carries ``robot``, ``state`` (idle | resetting | running), ``trial_step``
-    and ``trial_max_steps``; any other worker is ``busy`` or ``idle``.
+    and ``trial_max_steps``; any other worker is ``busy`` or ``idle``. A worker announcing an
+    arena (``arena``, docs/protocol.md §1) adds where it stands: ``r1: idle, in corridor (start left)``.
     """
     if worker.get("kind") == "robot" or "robot" in worker:
         state = str(worker.get("state", "?"))
@@ -87,9 +90,11 @@ def worker_activity(worker: dict) -> str:
         step, total = worker.get("trial_step"), worker.get("trial_max_steps")
         if state == "running" and isinstance(step, int) and isinstance(total, int) and total > 0:
             text += f" {step}/{total} ({100 * step / total:.0f} %)"
-        return text
-    busy = worker.get("busy")
-    return "?" if busy is None else ("busy" if busy else "idle")
+    else:
+        busy = worker.get("busy")
+        text = "?" if busy is None else ("busy" if busy else "idle")
+    arena = worker.get("arena")
+    return f"{text}, in {describe_arena(arena)}" if isinstance(arena, str) and arena else text
 
 
 def check_reachable(

@@ -1,6 +1,12 @@
 """The workers a run knows, whether each is trusted with work, and the faults held against it.
 
 A worker is known by its id and is alive while a liveliness token announces it.
+A worker that stands in an arena (a robot in its maze, docs/protocol.md §1) that
+does not take the run's trials (:func:`shared.protocol.arena_accepts`) is not one
+of the run's workers: like a worker of another kind it gets no work, but the
+table keeps it in ``elsewhere`` so that a run waiting for workers can say where
+its robots stand.
+
 It gets work only while it is *trusted*: announced under one key only (an id
 announced twice, or answering one query from two sessions, is trusted under
 neither announcement until one leaves), not quarantined, and not resting after
@@ -22,7 +28,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from shared.protocol import PROTOCOL_VERSION, ProtocolError, WorkerInfo
+from shared.maze import Maze
+from shared.protocol import PROTOCOL_VERSION, ProtocolError, WorkerInfo, arena_accepts
 
 MAX_FAULTS = 3
 """Faults after which a worker gets no more work in the run."""
@@ -51,6 +58,9 @@ class WorkerTable:
     """Live workers by id, and every worker's faults and quarantine for the run.
 
     kinds: the worker kinds the run uses (None: every kind); others' tokens are passed over.
+    maze, start: the run's trials (maze None: every arena is accepted); a worker of the run's
+    kinds whose arena does not accept them goes to ``elsewhere`` (key -> what it says), not
+    ``alive``.
     """
 
     def __init__(
@@ -62,9 +72,14 @@ class WorkerTable:
         quarantined: dict[str, str] | None = None,
         max_faults: int = MAX_FAULTS,
         kinds: frozenset[str] | None = None,
+        maze: Maze | None = None,
+        start: str | None = None,
     ) -> None:
         self.namespace = namespace
         self.accepted_kinds = kinds
+        self.maze = maze
+        self.start = start
+        self.elsewhere: dict[str, WorkerInfo] = {}
         self.say = say
         self.warn = warn
         self.on_quarantine = on_quarantine
@@ -87,6 +102,7 @@ class WorkerTable:
             self._ignore(key, f"ignoring {exc}")
             return None
         if not alive:
+            self.elsewhere.pop(key, None)
             return self.withdraw(key, info)
         if self.accepted_kinds is not None and info.kind not in self.accepted_kinds:
             return (
@@ -96,9 +112,23 @@ class WorkerTable:
             self._ignore(
                 key, f"ignoring worker {info.worker_id}: protocol {info.protocol}, not {PROTOCOL_VERSION}"
             )
+        elif self.maze is not None and not arena_accepts(info.arena, self.maze, self.start):
+            self.elsewhere[key] = info  # stands in another maze: never sent this run's trials
         else:
             self.announce(key, info)
         return None
+
+    def arenas_elsewhere(self) -> str:
+        """The workers standing in arenas that do not take the run's trials, in words ('' if none):
+        ``robot workers in corridor.873a26dd (r1, r2), warehouse.45b14e24.closed (r3)``."""
+        by_arena: dict[str, set[str]] = {}
+        for info in self.elsewhere.values():
+            by_arena.setdefault(info.arena, set()).add(info.worker_id)
+        if not by_arena:
+            return ""
+        kinds = " or ".join(sorted({info.kind for info in self.elsewhere.values()}))
+        where = ", ".join(f"{arena} ({', '.join(sorted(ids))})" for arena, ids in sorted(by_arena.items()))
+        return f"{kinds} workers in {where}"
 
     def _ignore(self, key: str, notice: str) -> None:
         if key not in self._ignored:
