@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import threading
 import time
@@ -187,8 +188,9 @@ def test_messages_on_the_wire_read_by_pycdr2(router, namespace, robot, session, 
     start_chain(procs, router, namespace, robot, ros=ros)
     wait_for_workers(session, namespace, 1)
     name = f"/{robot}/"
+    domain = int(os.environ["ROS_DOMAIN_ID"])  # the run's own (tests/conftest.py); rmw_zenoh honours it too
     keys = {
-        t: names.data_key(ros, name + t, m)
+        t: names.data_key(ros, name + t, m, domain)
         for t, m in (("cmd_vel", messages.TWIST), ("scan", messages.LASER_SCAN), ("odom", messages.ODOMETRY))
     }
     rec = {t: Recorder(session, k) for t, k in keys.items()}
@@ -208,7 +210,9 @@ def test_messages_on_the_wire_read_by_pycdr2(router, namespace, robot, session, 
     assert any(abs(t) > 1e-3 for t in turns)
     assert all(o.header.frame_id == "odom" and o.child_frame_id == "base_footprint" for o in odoms)
     if ros == "rmw":
-        tokens = [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=2) if r.ok]
+        tokens = [
+            str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{domain}/**", timeout=2) if r.ok
+        ]
         mine = [t.split("/") for t in tokens if f"%{robot}" in t]
         kinds = {(c[8], c[5], c[9]) for c in mine if len(c) > 9}
         assert ("animat_robot_worker", "MP", f"%{robot}%cmd_vel") in kinds

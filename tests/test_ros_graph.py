@@ -163,7 +163,13 @@ class Commands:
 
     def __init__(self, node, topic, msgtype=Twist):
         self.samples: list[tuple[float, object]] = []
-        node.create_subscription(msgtype, topic, lambda m: self.samples.append((time.monotonic(), m)), 10)
+        self.subscription = node.create_subscription(
+            msgtype, topic, lambda m: self.samples.append((time.monotonic(), m)), 10
+        )
+
+    def wait_matched(self) -> None:
+        """Until a publisher (the worker's) has matched this subscription: DDS discovery takes a moment."""
+        wait_until(lambda: self.subscription.get_publisher_count() > 0, 15)
 
     def twists(self):
         return [(t, m.twist if isinstance(m, TwistStamped) else m) for t, m in self.samples]
@@ -294,6 +300,7 @@ def test_mich1_through_a_real_ros2_graph_equals_the_in_process_run(
     for pub, sub in ((scan_pub, scan_sub), (odom_pub, odom_sub)):
         assert qos_check_compatible(pub.qos_profile, sub.qos_profile)[0] != QoSCompatibility.ERROR
     commands = Commands(node, f"/{robot}/cmd_vel")
+    commands.wait_matched()
     evolve_on_robot(router, namespace, tmp_path / "robot")
     animat(
         "evolve", "--algorithm", "mich1", "--maze", "corridor", "--generations", "3", "--quiet",
@@ -332,6 +339,7 @@ def test_a_base_that_takes_twist_stamped_only(router, namespace, robot, session,
         )
     )  # fmt: skip
     wait_for_workers(session, namespace, 1)
+    commands.wait_matched()
     result = ask(session, namespace, robot + "s", request(50))
     assert not isinstance(result, (str, tuple)), result
     assert result.steps == 50 and result.distance > 0.4
@@ -347,6 +355,7 @@ def test_sigstop_of_a_dds_robot_stops_it_within_stale_and_fails_the_trial(
     sim, _ = start_dds_chain(procs, router, namespace, robot, worker=("--stale", "0.5"))
     wait_for_workers(session, namespace, 1)
     commands = Commands(node, f"/{robot}/cmd_vel")
+    commands.wait_matched()
     outcome = in_background(lambda: ask(session, namespace, robot, request(2000)))
     wait_until(lambda: len(commands.samples) >= 20, 30)
     sim.send_signal(signal.SIGSTOP)
@@ -366,6 +375,7 @@ def test_robot_stop_and_sigterm_stop_a_dds_robot(router, namespace, robot, sessi
     _, worker = start_dds_chain(procs, router, namespace, robot, sim=("--rate", "2"))
     wait_for_workers(session, namespace, 1)
     commands = Commands(node, f"/{robot}/cmd_vel")
+    commands.wait_matched()
     outcome = in_background(lambda: ask(session, namespace, robot, request(2000)))
     wait_until(lambda: len(commands.samples) >= 5, 30)
     animat("robot-stop", robot, "--connect", router, "--namespace", namespace)

@@ -460,6 +460,9 @@ class RobotBackend:
         started = time.monotonic()
         with self._changed:
             since = {t: self._slots[t].count for t in self._reading_topics}
+        # The first step reads nothing older than the newest reading heard once the reset was done: a
+        # reading from before the reset that is delivered late (after the service's answer) is passed over.
+        floor = self._read(req.robot)[2]
         last, used, used_odom = time.monotonic(), None, None
         first_pose = None
         moved = 0.0
@@ -470,8 +473,8 @@ class RobotBackend:
                 since = {t: self._slots[t].count for t in self._reading_topics}
                 arrived = max(self._slots[t].arrived for t in self._reading_topics)
             distances, nearest, t = self._read(req.robot)
-            if used is not None and t <= used:
-                continue  # the same reading again (a robot may repeat its last one): not a new step
+            if (used is not None and t <= used) or t < floor:
+                continue  # the same reading again (a robot may repeat its last one), or one from before
             pose = self._paired_odometry(t, arrived, used_odom)
             last, used, used_odom = time.monotonic(), t, pose.t
             first_pose = first_pose or pose

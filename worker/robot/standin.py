@@ -134,6 +134,7 @@ class StandIn:
         what, data = event
         if what == "reset":
             self._put_back()
+            self.t += self.robot.dt  # its readings are newer than any from before the reset
             self.publish()
             data.set()
             return
