@@ -9,6 +9,7 @@ import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -518,10 +519,15 @@ def cmd_workers(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad flags in one line naming the command and what is wrong (``-h`` shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="animat", description="Evolve fuzzy obstacle-avoidance controllers (Pitt1, Mich1)."
-    )
+    parser = _Parser(prog="animat", description="Evolve fuzzy obstacle-avoidance controllers (Pitt1, Mich1).")
     parser.add_argument("--version", action="version", version=f"animat {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

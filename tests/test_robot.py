@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import signal
+import sys
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from shared.ros import messages, names
 from shared.rules import random_rule_set
 from shared.sim import Robot, drive, run_trial
 from tests import ros_cdr
+from tests.helpers import animat
 from worker.robot.standin import relative
 from worker.robot.trial import Limits, RobotTrial, command
 
@@ -222,3 +225,31 @@ def test_the_control_loop_on_float32_scans_is_the_simulators_trial(maze, start, 
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-4, atol=1e-7)
     np.testing.assert_array_equal(got.uncovered, want.uncovered)
     np.testing.assert_array_equal(got.uncovered_steps, want.uncovered_steps)
+
+
+def test_dds_without_rclpy_says_in_one_line_what_to_install(monkeypatch, capsys):
+    from coordinator.cli import main
+
+    monkeypatch.setattr(signal, "signal", lambda *args: None)  # the command installs its own handlers
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # as without the ros extra: `import rclpy` fails
+    assert main(["robot-sim", "--robot", "r1", "--maze", "corridor", "--ros", "dds"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "animat: error: --ros dds needs rclpy: pip install 'animat[ros]'"
+    )
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--cmd-type", "twst"], "argument --cmd-type: invalid choice: 'twst'"),
+        (["--beam-window", "0"], "--beam-window must be positive, got 0"),
+        (["--arena-start", "open"], "--arena-start needs --arena"),
+        (["--arena", "nowhere"], "nowhere: neither a built-in maze"),
+        (["--ros", "dds", "--domain", "-1"], "--domain must be 0 or more, got -1"),
+    ],
+)
+def test_bad_robot_worker_flags_are_one_line(args, message):
+    proc = animat("robot-worker", "--robot", "r1", *args, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr

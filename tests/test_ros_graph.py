@@ -454,3 +454,94 @@ def info_served(session, namespace, worker_id) -> int:
         next(iter(session.get(info_key(namespace, worker_id), timeout=5))).ok.payload.to_bytes()
     )
     return int(doc["evaluations"])
+
+
+class StillRobot:
+    """A robot of the test's own on ROS 2, as a driver publishes it: a LaserScan (sensor-data QoS) and
+    Odometry at 10 Hz stamped with the node's clock; it subscribes to cmd_vel but never moves."""
+
+    def __init__(self, node, name: str, span_deg: float = 360.0, beams: int = 360):
+        from rclpy.qos import qos_profile_sensor_data
+
+        self.node, self.span, self.beams = node, math.radians(span_deg), beams
+        self.scan = node.create_publisher(LaserScan, f"/{name}/scan", qos_profile_sensor_data)
+        self.odom = node.create_publisher(Odometry, f"/{name}/odom", 10)
+        self.commands = Commands(node, f"/{name}/cmd_vel")
+        self.timer = node.create_timer(0.1, self.publish)
+
+    def publish(self) -> None:
+        now = self.node.get_clock().now().to_msg()
+        scan = LaserScan()
+        scan.header.stamp, scan.header.frame_id = now, "base_scan"
+        full = self.span >= 2 * math.pi
+        scan.angle_increment = self.span / self.beams if full else self.span / max(self.beams - 1, 1)
+        scan.angle_min = 0.0 if full else -self.span / 2
+        scan.angle_max = scan.angle_min + scan.angle_increment * (self.beams - 1)
+        scan.range_min, scan.range_max = 0.12, 3.5
+        scan.ranges = [2.0] * self.beams
+        odom = Odometry()
+        odom.header.stamp, odom.header.frame_id, odom.child_frame_id = now, "odom", "base_footprint"
+        odom.pose.pose.orientation.w = 1.0
+        self.scan.publish(scan)
+        self.odom.publish(odom)
+
+    def close(self) -> None:
+        self.node.destroy_timer(self.timer)
+
+
+def worker_on(procs, router, namespace, robot, *extra):
+    proc = spawn(
+        "robot-worker", "--robot", robot, "--ros", "dds", "--reset", "manual", "--connect", router,
+        "--namespace", namespace, "--id", robot, *extra,
+    )  # fmt: skip
+    procs.append(proc)
+    return proc
+
+
+@pytest.mark.slow
+def test_a_scan_that_cannot_serve_the_sensors_is_one_line_naming_the_topic(
+    router, namespace, robot, procs, node
+):
+    still = StillRobot(node, robot, span_deg=90.0, beams=91)  # -45°..+45° only
+    try:
+        worker = worker_on(procs, router, namespace, robot)
+        assert worker.wait(timeout=60) == 2
+        err = worker.stderr.read().strip().splitlines()
+        assert len(err) == 1, err
+        assert err[0].startswith(f"animat: error: topic /{robot}/scan: the scan spans -45.0°..+45.0°")
+        assert "no beam within ±3° of the sensor at +90.0°" in err[0]
+    finally:
+        still.close()
+
+
+@pytest.mark.slow
+def test_a_base_that_never_moves_is_reported_and_a_bad_scan_mid_trial_stops_it(
+    router, namespace, robot, session, procs, node
+):
+    still = StillRobot(node, robot)
+    try:
+        worker_on(procs, router, namespace, robot, "--stale", "2")
+        wait_for_workers(session, namespace, 1)
+        still.commands.wait_matched()
+        session.put(f"{namespace}/robot/{robot}/ready", b"")  # --reset manual: the operator says go
+        outcome = ask(session, namespace, robot, request(2000))
+        assert f"odometry /{robot}/odom has not moved in 20 steps while /{robot}/cmd_vel" in outcome
+        assert "(geometry_msgs/msg/Twist" in outcome and "does not obey it" in outcome
+        time.sleep(0.5)
+        last = still.commands.twists()[-1][1]
+        assert (last.linear.x, last.angular.z) == (0, 0)
+        # a scan that turns bad mid-trial (a driver restarted narrower): one line naming it, robot stopped
+        session.put(f"{namespace}/robot/{robot}/ready", b"")
+        reply = in_background(lambda: ask(session, namespace, robot, request(2000)))
+        n = len(still.commands.samples)
+        wait_until(lambda: len(still.commands.samples) >= n + 3, 10)
+        still.span, still.beams = math.radians(60), 61
+        wait_until(lambda: reply, 10)
+        assert reply and reply[0].startswith(
+            f"robot {robot}: topic /{robot}/scan: the scan spans -30.0°"
+        ), reply
+        time.sleep(0.5)
+        last = still.commands.twists()[-1][1]
+        assert (last.linear.x, last.angular.z) == (0, 0)
+    finally:
+        still.close()

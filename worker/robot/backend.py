@@ -54,8 +54,8 @@ MATCH_WAIT = 3.0
 """s a trial waits for a subscriber on the command topic (DDS discovery takes a moment)."""
 STILL = 1e-3
 """m (and rad): odometry that never moved farther while commands were sent has not moved."""
-STILL_STEPS = 10
-"""Commands sent (1 s of robot time) before a robot that has not moved is reported as such."""
+STILL_STEPS = 20
+"""Commands sent (2 s at 10 Hz) after which a robot that has not moved is reported as such."""
 
 
 def robot_key(namespace: str, robot: str, what: str) -> str:
@@ -483,16 +483,16 @@ class RobotBackend:
             out = trial.step(distances, nearest, t, pose, self._bumper())
             if out is None:
                 break
+            if trial.steps > STILL_STEPS and moved < STILL:
+                raise TrialFailed(
+                    f"odometry {self.link.name(self.setup.odom)} has not moved in {STILL_STEPS} steps while "
+                    f"{self._where_cmd()} was commanded: the base does not obey it (wrong --cmd or --cmd-type?)"
+                )
             self._stamp = t
             self._cmd(self._command(*out))
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()
-        if not trial.collided and trial.steps >= STILL_STEPS and moved < STILL:
-            raise TrialFailed(
-                f"odometry {self.link.name(self.setup.odom)} never moved in {trial.steps} steps while "
-                f"{self._where_cmd()} was commanded: the base does not obey it (wrong --cmd or --cmd-type?)"
-            )
         result = trial.result(time.monotonic() - started)
         self.say(f"robot {self.setup.robot}: {result.summary(req.robot)}, {result.wall_time:.1f} s wall")
         return result
