@@ -260,23 +260,39 @@ def scan_readings(
             f"topic {topic}: LaserScan has {n} ranges but its angles "
             f"({scan.angle_min:g}..{scan.angle_max:g} rad by {inc:g}) give {expected:.0f}"
         )
-    beam = scan.angle_min + laser_yaw + inc * np.arange(n)
-    off = np.abs(_wrap(beam[None, :] - np.asarray(angles)[:, None]))  # (sensors, beams)
-    near = off <= window
-    covered = near.any(axis=1)
-    if not covered.all():
-        a = angles[int(np.argmin(covered))]
-        lo, hi = sorted((math.degrees(beam[0]), math.degrees(beam[-1])))
-        raise MessageError(
-            f"topic {topic}: the scan spans {lo:+.1f}°..{hi:+.1f}° of the base "
-            f"(laser yaw {math.degrees(laser_yaw):+.1f}°): no beam within ±{math.degrees(window):g}° "
-            f"of the sensor at {math.degrees(a):+.1f}°"
-        )
-    valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
-    off = np.where(near & valid, off, np.inf)
-    k = np.argmin(off, axis=1)
-    seen = np.isfinite(off[np.arange(len(angles)), k])
-    distances = np.minimum(np.where(seen, ranges[k], max_range), max_range)
+    lo_r, hi_r = scan.range_min, scan.range_max
+    base = scan.angle_min + laser_yaw  # beam 0's direction on the base
+    reach = int(window / abs(inc)) + 1
+    turn = 2.0 * math.pi
+    full = n * abs(inc) >= turn - 1e-6
+    values = ranges.tolist()
+    distances = np.empty(len(angles))
+    for s, a in enumerate(angles):  # a few candidate beams around each sensor, not the whole scan
+        ahead = (a - base) % turn if inc > 0 else -((base - a) % turn)  # rad from beam 0, scan's way
+        centre = round(ahead / inc)
+        starts = (centre,) if full else (centre, centre - round(turn / abs(inc)))
+        covered, best, reading = False, math.inf, max_range
+        for c in starts:
+            for j in range(c - reach, c + reach + 1):
+                k = j % n if full else j
+                if not 0 <= k < n:
+                    continue
+                off = abs(math.remainder(base + inc * k - a, turn))
+                if off > window:
+                    continue
+                covered = True
+                r = values[k]
+                if off < best and lo_r <= r <= hi_r:  # NaN and ±inf fail the comparison
+                    best, reading = off, r
+        if not covered:
+            lo, hi = sorted(math.degrees(e) for e in (base, base + inc * (n - 1)))
+            raise MessageError(
+                f"topic {topic}: the scan spans {lo:+.1f}°..{hi:+.1f}° of the base "
+                f"(laser yaw {math.degrees(laser_yaw):+.1f}°): no beam within ±{math.degrees(window):g}° "
+                f"of the sensor at {math.degrees(a):+.1f}°"
+            )
+        distances[s] = min(reading, max_range)
+    valid = (ranges >= lo_r) & (ranges <= hi_r)  # NaN compares False; ±inf lie outside
     nearest = float(min(ranges[valid].min(), max_range)) if valid.any() else float(max_range)
     return distances, nearest
 
