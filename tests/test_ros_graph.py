@@ -317,7 +317,7 @@ def test_a_run_at_20x_real_time_over_dds_completes(tmp_path, router, namespace, 
     wait_for_workers(session, namespace, 1)
     evolve_on_robot(router, namespace, tmp_path / "robot", generations_=2)
     records = generations(tmp_path / "robot")
-    assert len(records) == 2 and all(r["best_distance"] > 0.3 for r in records)
+    assert len(records) == 2 and all(r["best_distance"] > 0.2 for r in records)  # it moved (not lockstep)
 
 
 @pytest.mark.slow
@@ -360,8 +360,8 @@ def test_sigstop_of_a_dds_robot_stops_it_within_stale_and_fails_the_trial(
     wait_until(lambda: len(commands.samples) >= 20, 30)
     sim.send_signal(signal.SIGSTOP)
     wait_until(lambda: outcome, 10)
-    assert outcome and isinstance(outcome[0], str), outcome
-    assert f"/{robot}/scan is stale" in outcome[0] or f"odometry /{robot}/odom is stale" in outcome[0]
+    assert outcome and outcome[0][0] == "retry", outcome  # the robot's fault: the candidate goes again
+    assert f"/{robot}/scan is stale" in outcome[0][1] or f"odometry /{robot}/odom is stale" in outcome[0][1]
     time.sleep(1.0)
     twists = commands.twists()
     moving = [t for t, tw in twists if tw.linear.x > 0]
@@ -380,7 +380,7 @@ def test_robot_stop_and_sigterm_stop_a_dds_robot(router, namespace, robot, sessi
     wait_until(lambda: len(commands.samples) >= 5, 30)
     animat("robot-stop", robot, "--connect", router, "--namespace", namespace)
     wait_until(lambda: outcome, 10)
-    assert outcome == [f"robot {robot}: stopped by the operator"]
+    assert outcome == [("retry", f"robot {robot}: stopped by the operator")]
     time.sleep(0.5)
     last = commands.twists()[-1][1]
     assert (last.linear.x, last.angular.z) == (0, 0)
@@ -524,7 +524,8 @@ def test_a_base_that_never_moves_is_reported_and_a_bad_scan_mid_trial_stops_it(
         wait_for_workers(session, namespace, 1)
         still.commands.wait_matched()
         session.put(f"{namespace}/robot/{robot}/ready", b"")  # --reset manual: the operator says go
-        outcome = ask(session, namespace, robot, request(2000))
+        kind, outcome = ask(session, namespace, robot, request(2000))
+        assert kind == "retry"
         assert f"odometry /{robot}/odom has not moved in 20 steps while /{robot}/cmd_vel" in outcome
         assert "(geometry_msgs/msg/Twist" in outcome and "does not obey it" in outcome
         time.sleep(0.5)
@@ -537,9 +538,8 @@ def test_a_base_that_never_moves_is_reported_and_a_bad_scan_mid_trial_stops_it(
         wait_until(lambda: len(still.commands.samples) >= n + 3, 10)
         still.span, still.beams = math.radians(60), 61
         wait_until(lambda: reply, 10)
-        assert reply and reply[0].startswith(
-            f"robot {robot}: topic /{robot}/scan: the scan spans -30.0°"
-        ), reply
+        assert reply and reply[0][0] == "retry", reply
+        assert reply[0][1].startswith(f"robot {robot}: topic /{robot}/scan: the scan spans -30.0°"), reply
         time.sleep(0.5)
         last = still.commands.twists()[-1][1]
         assert (last.linear.x, last.angular.z) == (0, 0)

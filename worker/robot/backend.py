@@ -9,8 +9,9 @@ LaserScan, or all five Range topics new since the last step).
 Safety: a zero Twist at every trial's end, on every error, on a stop
 (``NS/robot/NAME/stop``, SIGINT/SIGTERM) and at exit; range data or odometry
 older than ``stale`` s (wall clock) during a trial stops the robot at once
-and fails the trial with a one-line error (a per-candidate error: the
-coordinator retries the candidate, on another worker when there is one).
+and fails the trial with a one-line error, a retryable reply: the robot's
+fault, not the candidate's, so the coordinator sends the candidate again (on
+another worker when there is one) and never quarantines the robot for it.
 After an operator stop the next reset waits for the operator whatever
 ``reset`` says.
 """
@@ -294,10 +295,12 @@ class RobotBackend:
     # -- one candidate ------------------------------------------------------------------------
 
     def evaluate(self, req: Request, abandon: Callable[[], bool] | None = None) -> list:
-        """Per candidate a TrialResult, or the trial's one-line error.
+        """Per candidate a TrialResult (or the candidate's own error).
 
         ``abandon`` is not polled: a robot trial stops on the worker's stop event itself.
-        Retryable (the robot stopped) when nothing listens on the command topic.
+        Retryable, with the one-line reason, the robot stopped first, for everything that is the
+        robot's doing: stale or malformed data, a failed reset, an operator stop, a base that does not
+        move or that nothing on the command topic listens to, shutdown.
         """
         if self.stop.is_set():
             raise Retryable(f"robot worker for {self.setup.robot} is shutting down")
@@ -318,9 +321,11 @@ class RobotBackend:
                 self._check_listened()
                 outcomes.append(self._trial(req, i))
             except (TrialFailed, MessageError, ServiceError) as exc:
+                # the robot's fault, not the candidate's: the coordinator sends the candidate again
+                # (to this robot once it rests, or another), never to a simulator in its place
                 self.halt()  # before anything else
                 self.say(f"robot {self.setup.robot}: trial failed: {exc}")
-                outcomes.append(f"robot {self.setup.robot}: {exc}")
+                raise Retryable(f"robot {self.setup.robot}: {exc}") from None
             except Retryable as exc:
                 self.halt()
                 self.say(f"robot {self.setup.robot}: {exc}")
@@ -486,7 +491,8 @@ class RobotBackend:
             if trial.steps > STILL_STEPS and moved < STILL:
                 raise TrialFailed(
                     f"odometry {self.link.name(self.setup.odom)} has not moved in {STILL_STEPS} steps while "
-                    f"{self._where_cmd()} was commanded: the base does not obey it (wrong --cmd or --cmd-type?)"
+                    f"{self._where_cmd()} was commanded: the base does not obey it "
+                    "(wrong --cmd or --cmd-type?)"
                 )
             self._stamp = t
             self._cmd(self._command(*out))
