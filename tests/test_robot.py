@@ -253,3 +253,20 @@ def test_bad_robot_worker_flags_are_one_line(args, message):
     proc = animat("robot-worker", "--robot", "r1", *args, check=False)
     assert proc.returncode == 2
     assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_the_lasers_mounting_is_read_through_a_chain_of_static_transforms():
+    chain = [
+        *messages.static_transform("base_footprint", "base_link", 0.0, 0.0, 0.0).transforms,
+        *messages.static_transform("base_link", "plate", 0.1, 0.0, 1.0).transforms,
+        *messages.static_transform("/plate", "rplidar_link", 0.0, 0.0, 0.5).transforms,
+    ]
+    assert messages.mounting_yaw(chain, "base_link", "rplidar_link") == pytest.approx(1.5)
+    assert messages.mounting_yaw(chain, "base_footprint", "/rplidar_link") == pytest.approx(1.5)
+    assert messages.mounting_yaw(chain, "base_link", "camera") is None
+    tf = messages.decode(
+        messages.encode(messages.static_transform("base_link", "base_scan", 0, 0, -2.0), messages.TF_MESSAGE),
+        messages.TF_MESSAGE,
+        "/tf_static",
+    )
+    assert messages.mounting_yaw(tf.transforms, "base_link", "base_scan") == pytest.approx(-2.0)

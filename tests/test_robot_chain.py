@@ -461,3 +461,27 @@ def test_range_topics_and_a_bumper(router, namespace, robot, session, procs):
     assert len(moving) == 10 and all((tw.linear.x, tw.angular.z) == (v, w) for tw in moving)
     strengths = ctl.strengths(d)
     np.testing.assert_allclose(result.activity, 10 * np.where(strengths >= 0.01, strengths, 0), rtol=1e-12)
+
+
+def test_a_laser_mounted_turned_is_placed_from_tf_static(router, namespace, robot, session, procs):
+    """robot-sim --laser-yaw publishes its scan in the turned laser frame and the turn on /tf_static."""
+    from shared.sim import run_trial
+
+    _, worker = start_chain(procs, router, namespace, robot, sim=("--lockstep", "--laser-yaw", "0.7"))
+    wait_for_workers(session, namespace, 1)
+    assert "laser yaw +0.700 rad (base_link -> base_scan on /tf_static)" in worker.stdout.readline()
+    rules = random_rule_set(np.random.default_rng(0), 50)
+    got = evaluate(session, namespace, robot, request(300))
+    want = run_trial(rules, Maze.builtin("corridor"), max_steps=300)
+    assert (got.steps, got.collided) == (want.steps, want.collided)
+    assert got.distance == pytest.approx(want.distance, abs=1e-5)
+    # the same robot read as if its laser were aligned: another trial
+    procs.append(
+        spawn(
+            "robot-worker", "--robot", robot, "--reset", "service:reset_positions", "--laser-yaw", "0",
+            "--connect", router, "--namespace", namespace, "--id", robot + "a",
+        )
+    )  # fmt: skip
+    wait_for_workers(session, namespace, 2)
+    aligned = evaluate(session, namespace, robot + "a", request(300))
+    assert abs(aligned.distance - want.distance) > 1e-3 or aligned.steps != want.steps

@@ -52,6 +52,7 @@ HASHED = [
     messages.BOOL,
     messages.CLOCK,
     messages.EMPTY_SERVICE,
+    messages.TF_MESSAGE,
 ]
 """Every type the project names in an rmw_zenoh key or token."""
 
@@ -61,7 +62,10 @@ def ros_json_hash(msgtype: str) -> str:
     else the PyPI wheels' (in this environment's prefix)."""
     pkg, kind, name = msgtype.split("/")
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p] + [sys.prefix]
-    (path, *_) = [f for p in prefixes if (f := Path(p) / "share" / pkg / kind / f"{name}.json").exists()]
+    found = [f for p in prefixes if (f := Path(p) / "share" / pkg / kind / f"{name}.json").exists()]
+    if not found:  # tf2_msgs: not among Jazzy's PyPI wheels; a sourced ROS 2 has it
+        pytest.skip(f"ROS's {pkg} is not installed here")
+    path = found[0]
     doc = json.loads(path.read_text())
     (entry,) = [h for h in doc["type_hashes"] if h["type_name"] == msgtype]
     return entry["hash_string"]

@@ -28,6 +28,7 @@ RANGE = "sensor_msgs/msg/Range"
 ODOMETRY = "nav_msgs/msg/Odometry"
 BOOL = "std_msgs/msg/Bool"
 CLOCK = "rosgraph_msgs/msg/Clock"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 EMPTY_SERVICE = "std_srvs/srv/Empty"
 EMPTY_REQUEST = "std_srvs/srv/Empty_Request"
 EMPTY_RESPONSE = "std_srvs/srv/Empty_Response"
@@ -135,15 +136,22 @@ def twist_stamped(seconds: float, frame_id: str, linear_x: float, angular_z: flo
 
 
 def laser_scan(
-    seconds: float, ranges: np.ndarray, range_min: float, range_max: float, frame_id: str = "base_scan"
+    seconds: float,
+    ranges: np.ndarray,
+    range_min: float,
+    range_max: float,
+    frame_id: str = "base_scan",
+    angle_min: float = 0.0,
 ) -> object:
-    """sensor_msgs/msg/LaserScan of N beams evenly over 360°, beam 0 straight ahead (angle_min 0)."""
+    """sensor_msgs/msg/LaserScan of N beams evenly over 360° counter-clockwise from ``angle_min`` (rad,
+    in the laser's frame: beam 0 straight ahead of the laser at 0)."""
     ranges = np.asarray(ranges, dtype=np.float32)
+    inc = 2 * math.pi / len(ranges)
     return _T[LASER_SCAN](
         header=_header(seconds, frame_id),
-        angle_min=0.0,
-        angle_max=float(2 * math.pi * (len(ranges) - 1) / len(ranges)),
-        angle_increment=float(2 * math.pi / len(ranges)),
+        angle_min=float(angle_min),
+        angle_max=float(angle_min + inc * (len(ranges) - 1)),
+        angle_increment=float(inc),
         time_increment=0.0,
         scan_time=0.0,
         range_min=float(range_min),
@@ -182,6 +190,38 @@ def odometry(seconds: float, x: float, y: float, yaw: float, v: float = 0.0, ome
         pose=_T[g + "PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
         twist=_T[g + "TwistWithCovariance"](twist=twist(v, omega), covariance=np.zeros(36)),
     )
+
+
+def static_transform(parent: str, child: str, x: float, y: float, yaw: float) -> object:
+    """tf2_msgs/msg/TFMessage of one planar transform ``parent`` -> ``child`` (m, rad), as /tf_static
+    carries a sensor's mounting on the base."""
+    g = "geometry_msgs/msg/"
+    half = 0.5 * yaw
+    transform = _T[g + "TransformStamped"](
+        header=_header(0.0, parent),
+        child_frame_id=child,
+        transform=_T[g + "Transform"](
+            translation=_T[g + "Vector3"](x=float(x), y=float(y), z=0.0),
+            rotation=_T[g + "Quaternion"](x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+        ),
+    )
+    return _T[TF_MESSAGE](transforms=[transform])
+
+
+def mounting_yaw(transforms: list, base_frame: str, frame: str) -> float | None:
+    """The yaw (rad) of ``frame`` on ``base_frame`` from /tf_static's geometry_msgs/msg/TransformStamped
+    (any number of static links between them; leading ``/`` ignored), or None if they do not connect."""
+    parent = {t.child_frame_id.lstrip("/"): t for t in transforms}
+    base, at, yaw = base_frame.lstrip("/"), frame.lstrip("/"), 0.0
+    for _ in range(len(parent) + 1):
+        if at == base:
+            return math.remainder(yaw, 2.0 * math.pi)
+        link = parent.get(at)
+        if link is None:
+            return None
+        yaw += yaw_of(link.transform.rotation)
+        at = link.header.frame_id.lstrip("/")
+    return None  # a loop
 
 
 def boolean(value: bool) -> object:

@@ -47,6 +47,8 @@ DEFAULT_QOS = "::,10:,:,:,,"
 """rmw_zenoh's qos chunk for rmw_qos_profile_default (reliable, volatile, keep last 10)."""
 SENSOR_DATA_QOS = "2::,5:,:,:,,"
 """rmw_zenoh's qos chunk for rmw_qos_profile_sensor_data (best effort, volatile, keep last 5)."""
+LATCHED_QOS = ":1:,1:,:,:,,"
+"""rmw_zenoh's qos chunk for a latched topic such as /tf_static (reliable, transient local, keep last 1)."""
 GID_SIZE = 16
 
 

@@ -49,6 +49,8 @@ MIN_STALE = 0.5
 """s: the least ``--stale`` the worker sets itself."""
 STALE_PERIODS = 3
 """The measured scan periods the default ``--stale`` covers."""
+TF_WAIT = 2.0
+"""s the worker waits at start for /tf_static to place the laser on the base."""
 RATE_SAMPLES = 6
 """Readings timed at start to measure the scan rate (or 3 s, whichever comes first)."""
 MATCH_WAIT = 3.0
@@ -83,8 +85,10 @@ class RobotSetup:
     """s; None: three periods of the scan rate measured at start, at least MIN_STALE."""
     beam_window: float = messages.BEAM_WINDOW_DEG
     """degrees either side of a sensor angle within which its beam is read."""
-    laser_yaw: float = 0.0
-    """rad: the laser frame's yaw on the base."""
+    laser_yaw: float | None = None
+    """rad: the laser frame's yaw on the base; None: from ``tf_static``, else 0."""
+    tf_static: str = "/tf_static"
+    """tf2_msgs/msg/TFMessage topic of the robot's static transforms."""
     arena: str = ""
     """The arena the robot stands in (``shared.protocol.arena_of``); empty: any maze."""
     limits: Limits = Limits()
@@ -150,6 +154,14 @@ class RobotBackend:
         for topic, _ in kinds:
             self._slots[topic] = _Slot()
         self._arrivals: list[float] = []  # the first readings' arrival times (monotonic s): the scan rate
+        self.laser_yaw = setup.laser_yaw or 0.0
+        self._static: dict[str, object] = {}  # /tf_static's transforms by child frame
+        self._tf_note = ""
+        if not setup.ranges and setup.laser_yaw is None:
+            try:
+                link.subscribe({setup.tf_static: (messages.TF_MESSAGE, self._on_static)}, latched=True)
+            except OSError as exc:  # --ros dds without tf2_msgs (the PyPI wheels have none)
+                self._tf_note = f"{setup.tf_static} not read: {exc}"
         self.link.subscribe(
             {
                 topic: (msgtype, lambda data, topic=topic: self._arrive(topic, data))
@@ -186,6 +198,42 @@ class RobotBackend:
             if topic == self._reading_topics[-1] and len(self._arrivals) < RATE_SAMPLES:
                 self._arrivals.append(slot.arrived)
             self._changed.notify_all()
+
+    def _on_static(self, data: bytes) -> None:
+        try:
+            msg = messages.decode(data, messages.TF_MESSAGE, self.link.name(self.setup.tf_static))
+        except MessageError as exc:
+            self.say(f"robot {self.setup.robot}: {exc}; ignored")
+            return
+        with self._changed:
+            self._static.update({t.child_frame_id.lstrip("/"): t for t in msg.transforms})
+            self._changed.notify_all()
+
+    def _place_laser(self) -> str:
+        """Set the laser's yaw from /tf_static (waiting up to TF_WAIT s) unless --laser-yaw gave it;
+        the start line's words for where it came from."""
+        s = self.setup
+        if s.ranges:
+            return ""
+        if s.laser_yaw is not None:
+            return f"; laser yaw {s.laser_yaw:+.3f} rad (--laser-yaw)"
+        name = self.link.name(s.scan)
+        frame = messages.decode(self._slots[s.scan].data, messages.LASER_SCAN, name).header.frame_id
+        deadline = time.monotonic() + TF_WAIT
+        with self._changed:
+            while True:
+                yaw = messages.mounting_yaw(list(self._static.values()), s.base_frame, frame)
+                if yaw is not None or self._tf_note or time.monotonic() >= deadline or self.stop.is_set():
+                    break
+                self._changed.wait(0.1)
+        if yaw is not None:
+            self.laser_yaw = yaw
+            return f"; laser yaw {yaw:+.3f} rad ({s.base_frame} -> {frame} on {self.link.name(s.tf_static)})"
+        why = (
+            self._tf_note
+            or f"no {s.base_frame} -> {frame} on {self.link.name(s.tf_static)} within {TF_WAIT:g} s"
+        )
+        return f"; laser yaw 0 ({why}; --laser-yaw sets it)"
 
     def _on_stop(self, _sample: zenoh.Sample) -> None:
         self.halt()
@@ -265,6 +313,7 @@ class RobotBackend:
                 self._changed.wait(0.1)
         if self.stop.is_set():
             return
+        placed = self._place_laser()
         try:
             self._read(Robot())
         except MessageError:
@@ -282,8 +331,8 @@ class RobotBackend:
             else f"--stale default: {STALE_PERIODS} periods, >= {MIN_STALE:g} s"
         )
         self.say(
-            f"robot {self.setup.robot}: heard the robot{rate}; stale after {self.stale:.2f} s ({how}); "
-            "joining the pool"
+            f"robot {self.setup.robot}: heard the robot{rate}; stale after {self.stale:.2f} s ({how})"
+            f"{placed}; joining the pool"
         )
         if not self._cmd.matched():
             self.say(f"robot {self.setup.robot}: note: nothing subscribes to {self._where_cmd()} yet")
@@ -440,7 +489,7 @@ class RobotBackend:
         name = self.link.name(s.scan)
         scan = messages.decode(self._slots[s.scan].data, messages.LASER_SCAN, name)
         distances, nearest = messages.scan_readings(
-            scan, robot.sensor_angles, robot.max_range, name, math.radians(s.beam_window), s.laser_yaw
+            scan, robot.sensor_angles, robot.max_range, name, math.radians(s.beam_window), self.laser_yaw
         )
         return distances, nearest, messages.stamp_seconds(scan.header.stamp)
 

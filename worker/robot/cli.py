@@ -108,9 +108,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--laser-yaw",
         type=float,
-        default=0.0,
         metavar="RAD",
-        help="the laser frame's yaw on the base, counter-clockwise (default 0: aligned)",
+        help="the laser frame's yaw on the base, counter-clockwise (default: from --tf-static, else 0)",
+    )
+    p.add_argument(
+        "--tf-static",
+        default="/tf_static",
+        metavar="T",
+        help="tf2_msgs/msg/TFMessage topic of the robot's static transforms (default /tf_static)",
     )
     p.add_argument(
         "--arena",
@@ -183,6 +188,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "--scan-rays", type=int, default=360, metavar="N", help="LaserScan beams over 360° (default 360)"
     )
     _cmd_type_argument(p)
+    p.add_argument(
+        "--laser-yaw",
+        type=float,
+        default=0.0,
+        metavar="RAD",
+        help="mount the laser turned RAD on the base: its scan in that frame, the turn on /tf_static "
+        "(default 0)",
+    )
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_robot_sim)
 
@@ -243,6 +256,7 @@ def cmd_robot_worker(args: argparse.Namespace) -> int:
         stale=args.stale,
         beam_window=args.beam_window,
         laser_yaw=args.laser_yaw,
+        tf_static=args.tf_static,
         arena=arena,
         limits=Limits(
             max_speed=args.max_speed or float("inf"),
@@ -256,6 +270,7 @@ def cmd_robot_worker(args: argparse.Namespace) -> int:
     halts: list = []
     _signals(stop, halts)
     config = zenoh_config.config_or_local_router(args)
+    config.insert_json5("timestamping/enabled", "true")  # a latched topic's history (/tf_static)
     try:
         session = zenoh_config.open_session(
             config, wait=None, what=f"robot worker {worker_id}", stop=stop.is_set
@@ -294,6 +309,7 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
     session = None
     if args.ros != "dds":  # a dds stand-in is a ROS 2 robot of its own: no zenoh at all
         config = zenoh_config.config_or_local_router(args)
+        config.insert_json5("timestamping/enabled", "true")  # /tf_static is kept for later subscribers
         try:
             session = zenoh_config.open_session(
                 config, wait=None, what=f"robot-sim {args.robot}", stop=stop.is_set
@@ -303,9 +319,8 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
     cmd_type = messages.TWIST if args.cmd_type == "twist" else messages.TWIST_STAMPED
     try:
         link = open_link(args.ros, session, args.robot, SIM_NODE, domain)
-        robot = StandIn(
-            link, maze, args.start, None if args.lockstep else args.rate, args.scan_rays, None, cmd_type
-        )
+        clock_rate = None if args.lockstep else args.rate
+        robot = StandIn(link, maze, args.start, clock_rate, args.scan_rays, None, cmd_type, args.laser_yaw)
         clock = "lockstep (one step per cmd_vel)" if args.lockstep else f"{args.rate:g}x real time"
         start = args.start or maze.default_start
         try:

@@ -100,10 +100,25 @@ class DdsLink:
             durability=q.DurabilityPolicy.VOLATILE,
         )
 
-    def publisher(self, topic: str, msgtype: str, best_effort: bool = False) -> Publisher:
-        """A :class:`Publisher` of ``msgtype`` on ``topic`` (reliable, keep last 10, unless ``best_effort``:
-        the sensor-data profile). A DDS writer never drops a reliable sample, so ``final`` changes nothing."""
-        qos = self._qos.qos_profile_sensor_data if best_effort else self._reliable()
+    def _latched(self):
+        q = self._qos
+        return q.QoSProfile(
+            depth=1,
+            reliability=q.ReliabilityPolicy.RELIABLE,
+            history=q.HistoryPolicy.KEEP_LAST,
+            durability=q.DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+
+    def publisher(
+        self, topic: str, msgtype: str, best_effort: bool = False, latched: bool = False
+    ) -> Publisher:
+        """A :class:`Publisher` of ``msgtype`` on ``topic``: reliable, keep last 10; ``best_effort``: the
+        sensor-data profile; ``latched``: transient local, keep last 1 (as /tf_static). A DDS writer
+        never drops a reliable sample, so ``final`` changes nothing."""
+        if latched:
+            qos = self._latched()
+        else:
+            qos = self._qos.qos_profile_sensor_data if best_effort else self._reliable()
         pub = self.node.create_publisher(ros_type(msgtype), self.name(topic), qos)
 
         def publish(msg: object, final: bool = False) -> None:
@@ -113,11 +128,17 @@ class DdsLink:
         return Publisher(publish, lambda: pub.get_subscription_count() > 0)
 
     def subscribe(
-        self, topics: dict[str, tuple[str, Callable[[bytes], None]]], reliable: bool = False
+        self,
+        topics: dict[str, tuple[str, Callable[[bytes], None]]],
+        reliable: bool = False,
+        latched: bool = False,
     ) -> None:
         """For each ``topic: (msgtype, on_data)``, call ``on_data(cdr_bytes)`` (on the spinning thread)
-        per message; sensor-data QoS unless ``reliable``."""
-        qos = self._reliable() if reliable else self._qos.qos_profile_sensor_data
+        per message; sensor-data QoS unless ``reliable``, or ``latched`` (transient local, as /tf_static)."""
+        if latched:
+            qos = self._latched()
+        else:
+            qos = self._reliable() if reliable else self._qos.qos_profile_sensor_data
         for topic, (msgtype, on_data) in topics.items():
             self.node.create_subscription(
                 ros_type(msgtype), self.name(topic), lambda data, f=on_data: f(bytes(data)), qos, raw=True

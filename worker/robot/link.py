@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
+import zenoh.ext
 
 from shared.ros import messages, names
 
@@ -95,18 +96,29 @@ class RosLink:
         """Where ``topic`` lives, for messages: its zenoh key."""
         return f"zenoh key {self.key(topic, msgtype)}"
 
-    def publisher(self, topic: str, msgtype: str, best_effort: bool = False) -> Publisher:
+    def publisher(
+        self, topic: str, msgtype: str, best_effort: bool = False, latched: bool = False
+    ) -> Publisher:
         """A :class:`Publisher` of ``msgtype`` on ``topic``.
 
         Samples go with congestion control DROP, as rmw_zenoh sends a keep-last
         topic (a stalled link never stalls the control loop); a ``final`` one
         (the zero command that stops the robot) goes with BLOCK, so it is never
-        dropped.
+        dropped. ``latched``: transient local, keep last 1 (as /tf_static): the last sample is kept
+        for subscriptions that come later (zenoh's advanced publisher with a cache, as rmw_zenoh and
+        zenoh-bridge-ros2dds serve a transient-local topic).
         """
         key = self.key(topic, msgtype)
-        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+        if latched:
+            pub = zenoh.ext.declare_advanced_publisher(
+                self.session, key, cache=zenoh.ext.CacheConfig(max_samples=1), publisher_detection=True
+            )
+            qos = names.LATCHED_QOS
+        else:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+            qos = names.SENSOR_DATA_QOS if best_effort else names.DEFAULT_QOS
         self._declared.append(pub)
-        gid = self._entity("MP", topic, msgtype, names.SENSOR_DATA_QOS if best_effort else names.DEFAULT_QOS)
+        gid = self._entity("MP", topic, msgtype, qos)
         sequence = itertools.count(1)
         lock = threading.Lock()
         name = self.name(topic)
@@ -129,11 +141,27 @@ class RosLink:
         return Publisher(publish, matched)
 
     def subscribe(
-        self, topics: dict[str, tuple[str, Callable[[bytes], None]]], reliable: bool = False
+        self,
+        topics: dict[str, tuple[str, Callable[[bytes], None]]],
+        reliable: bool = False,
+        latched: bool = False,
     ) -> None:
         """For each ``topic: (msgtype, on_data)``, call ``on_data(cdr_bytes)`` (on zenoh's thread) per
         sample; one subscriber on each topic's exact key, nothing else of the robot. The tokens
-        advertise the sensor-data profile unless ``reliable``."""
+        advertise the sensor-data profile unless ``reliable``; ``latched`` (transient local, as
+        /tf_static) also takes the samples publishers kept from before."""
+        if latched:
+            for topic, (msgtype, on_data) in topics.items():
+                self._entity("MS", topic, msgtype, names.LATCHED_QOS)
+                self._declared.append(
+                    zenoh.ext.declare_advanced_subscriber(
+                        self.session,
+                        self.key(topic, msgtype),
+                        lambda sample, f=on_data: f(sample.payload.to_bytes()),
+                        history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+                    )
+                )
+            return
         for topic, (msgtype, on_data) in topics.items():
             self._entity("MS", topic, msgtype, names.DEFAULT_QOS if reliable else names.SENSOR_DATA_QOS)
             # On zenoh's own receiving thread (indirect=False), not one Python thread per subscriber, so

@@ -62,10 +62,12 @@ class StandIn:
         rays: int = 360,
         robot: Robot | None = None,
         cmd_type: str = messages.TWIST,
+        laser_yaw: float = 0.0,
     ) -> None:
         """link: a ``worker.robot.link.RosLink`` or ``worker.robot.dds.DdsLink`` in the robot's namespace;
         cmd_type: the one command message the base obeys (Twist, or TwistStamped as ros2_control's
-        diff_drive_controller in Jazzy)."""
+        diff_drive_controller in Jazzy); laser_yaw: the laser's mounting yaw on the base (rad), published
+        on /tf_static (base_link -> base_scan), its scan in that turned frame."""
         if rays < 1:
             raise ValueError(f"--scan-rays must be positive, got {rays}")
         if rate is not None and not rate > 0:
@@ -83,6 +85,10 @@ class StandIn:
             "odom": self.link.publisher("odom", messages.ODOMETRY),
             "scan": self.link.publisher("scan", messages.LASER_SCAN, best_effort=True),
         }
+        self.laser_yaw = laser_yaw
+        if laser_yaw:
+            tf = self.link.publisher("/tf_static", messages.TF_MESSAGE, latched=True)
+            tf(messages.static_transform("base_link", "base_scan", 0.0, 0.0, laser_yaw))
         self._events: queue.Queue = queue.Queue()
         self.cmd_type = cmd_type
         self.link.subscribe(
@@ -128,7 +134,10 @@ class StandIn:
         max_range = self.robot.max_range
         x, y, h = (np.full(len(self.angles), v) for v in self.pose)
         d = self.maze.sense(x, y, h + self.angles, (0.0,), max_range)[:, 0]
-        self._pub["scan"](messages.laser_scan(t, np.minimum(d, max_range), 0.0, max_range))
+        scan = messages.laser_scan(t, np.minimum(d, max_range), 0.0, max_range, angle_min=-self.laser_yaw)
+        self._pub["scan"](
+            scan
+        )  # beam i points i · 2π/N from the base's x axis: -yaw + i · 2π/N in the laser's
 
     def _handle(self, event: tuple, lockstep: bool) -> None:
         what, data = event
