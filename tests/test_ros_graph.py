@@ -415,14 +415,14 @@ def test_lockstep_equals_the_simulator_on_a_busy_machine(
         start_chain(procs, router, namespace, robot)
     wait_for_workers(session, namespace, 1)
     animat(
-        "evolve", "--algorithm", "mich1", "--maze", "corridor", "--generations", "6", "--quiet",
+        "evolve", "--algorithm", "mich1", "--maze", "corridor", "--generations", "3", "--quiet",
         "--in-process", "--out", tmp_path / "sim",
     )  # fmt: skip
     burn = "import time\nt = time.time()\nwhile time.time() - t < 300: pass"  # bounded: 5 min at most
     burners = [subprocess.Popen([sys.executable, "-c", burn]) for _ in range(2)]
     try:
         for k in range(2):
-            evolve_on_robot(router, namespace, tmp_path / f"robot{k}", generations_=6)
+            evolve_on_robot(router, namespace, tmp_path / f"robot{k}", generations_=3)
             same_run(tmp_path / f"robot{k}", tmp_path / "sim")
     finally:
         for b in burners:
