@@ -10,6 +10,7 @@ def test_version():
     assert animat("--version").stdout.startswith("animat ")
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_trial_random_prints_one_summary_line():
     out = animat("trial", "--maze", "warehouse", "--random", "--seed", "3").stdout
     lines = out.strip().splitlines()
@@ -24,6 +25,7 @@ def test_trial_of_a_rule_set_file_with_a_named_start(tmp_path):
     assert out.startswith("warehouse/closed: D=")
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 @pytest.mark.parametrize("maze", ["corridor", "warehouse"])
 def test_maze_show_draws_a_non_blank_image(tmp_path, maze):
     out = tmp_path / "maze.png"

@@ -52,6 +52,7 @@ def test_flags_replace_the_files_endpoints():
         assert get(client, "transport/link/tx/lease") == 2000
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_shipped_configs_run_end_to_end(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     namespace = f"d{uuid.uuid4().hex[:8]}"

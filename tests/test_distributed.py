@@ -53,6 +53,7 @@ def over_zenoh(tmp_path, router, namespace, args, name, *extra):
     return fitness_columns(tmp_path / name)
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 @pytest.mark.parametrize("args", [PITT1, MICH1], ids=["pitt1", "mich1"])
 def test_router_and_two_workers_equal_in_process(tmp_path, router, namespace, workers, args):
     workers(2)
@@ -215,6 +216,7 @@ def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, 
     assert info["errors"] == len(cases) and info["kind"] == "sim"
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_workers_refusing_every_request_are_quarantined(tmp_path, router, namespace, workers):
     first, second = workers(2, "--max-request-bytes", "100")
     ids = sorted(p.args[p.args.index("--id") + 1] for p in (first, second))
@@ -250,6 +252,7 @@ def test_workers_command_lists_live_workers(router, namespace, workers):
     assert all(w["protocol"] == PROTOCOL_VERSION and w["host"] for w in listed)
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_a_second_worker_with_a_taken_id_is_refused(router, namespace, workers, session):
     (first,) = workers(1)
     worker_id = first.args[first.args.index("--id") + 1]
@@ -262,6 +265,7 @@ def test_a_second_worker_with_a_taken_id_is_refused(router, namespace, workers, 
     assert first.poll() is None and worker_info(session, namespace, worker_id)["errors"] == 0
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_generation_records_are_published_on_the_run_key(tmp_path, router, namespace, workers, session):
     workers(1)
     received = []
@@ -299,6 +303,7 @@ def test_sigterm_mid_request_stops_the_worker_at_once_with_retryable_replies(nam
     assert not [r for r in session.liveliness().get(f"{namespace}/alive/**", timeout=1) if r.ok]
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_no_worker_fails_after_wait_workers(tmp_path, router, namespace):
     proc = animat(
         "evolve",
@@ -317,6 +322,7 @@ def test_no_worker_fails_after_wait_workers(tmp_path, router, namespace):
     assert "waiting for one to join" in proc.stderr
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
     args = ["--algorithm", "pitt1", "--maze", "corridor", "--generations", "3"]
     proc = animat("evolve", *args, "--workers", "2", "--out", tmp_path / "embedded")
@@ -325,6 +331,7 @@ def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
     assert fitness_columns(tmp_path / "embedded") == in_process(tmp_path, args, "local")
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_worker_waiting_for_a_router_stops_on_sigterm():
     from coordinator.evaluation.launch import free_loopback_port
 
@@ -337,6 +344,7 @@ def test_worker_waiting_for_a_router_stops_on_sigterm():
         stop_processes([proc])
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_local_workers_exit_when_the_coordinator_dies(tmp_path):
     coordinator = spawn(
         "evolve",

@@ -61,6 +61,7 @@ def test_run_directory_holds_config_records_best_and_checkpoint(tmp_path):
     assert RunDirectory(out).read_checkpoint()["engine"]["generation"] == 4
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_same_seed_same_generations_and_json_output(tmp_path):
     a = animat(
         "evolve",
@@ -113,6 +114,7 @@ def wait_for_records(proc, n):
         assert line, proc.stderr.read()
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -9)])
 def test_stopped_run_resumes_identically(tmp_path, sig, code):
     args = [
@@ -187,6 +189,7 @@ def test_resume_drops_records_written_after_the_last_checkpoint(tmp_path):
     assert fitness_columns(run_dir.path)[:3] == reference
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_until_adequate_and_target_fitness_stop_early(tmp_path):
     proc = animat(
         "evolve",
@@ -331,6 +334,7 @@ def test_documented_example_config_is_every_default():
     assert set(shown["run"]) == set(defaults["run"]) - unset
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_missing_config_and_existing_run_directory(tmp_path):
     proc = animat("evolve", "--config", tmp_path / "absent.toml", "--in-process", check=False)
     assert proc.returncode == 2 and "absent.toml: no such config file" in proc.stderr
@@ -339,6 +343,7 @@ def test_missing_config_and_existing_run_directory(tmp_path):
     assert proc.returncode == 2 and "already holds a run" in proc.stderr
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_an_unreachable_network_fails_in_one_line_within_seconds_and_leaves_no_directory(tmp_path):
     unreachable = f"tcp/127.0.0.1:{free_loopback_port()}"
     started = time.monotonic()
@@ -351,6 +356,7 @@ def test_an_unreachable_network_fails_in_one_line_within_seconds_and_leaves_no_d
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
     (tmp_path / "r" / "generations").mkdir(parents=True)
     (tmp_path / "r" / "config.json").write_text("{}")  # as a first attempt killed before generation 0
@@ -362,6 +368,7 @@ def test_a_start_that_failed_leaves_a_directory_the_next_try_reuses(tmp_path):
     ]  # fmt: skip
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_resume_refuses_a_lost_or_corrupt_checkpoint(tmp_path):
     animat("evolve", "--generations", 3, "--out", tmp_path / "r", "--in-process", "--quiet")
     checkpoint = tmp_path / "r" / "checkpoint.msgpack"
@@ -393,6 +400,7 @@ def test_a_run_resumes_in_the_process_that_ran_it(tmp_path):
     assert [c[0] for c in fitness_columns(tmp_path / "r")] == [0, 1, 2]
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_a_run_directory_in_use_is_refused(tmp_path):
     animat("evolve", "--generations", 1, "--out", tmp_path / "r", "--in-process", "--quiet")
     RunDirectory(tmp_path / "r").lock()  # as a coordinator running it would
@@ -417,6 +425,7 @@ def test_bad_numeric_flags_fail_at_once(tmp_path, flag, message):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_credit_flag_picks_the_mich1_credit(tmp_path):
     animat("evolve", "--algorithm", "mich1", "--credit", "paper", "--generations", 2, "--out", tmp_path / "p",
            "--in-process", "--quiet")  # fmt: skip
@@ -428,6 +437,7 @@ def test_credit_flag_picks_the_mich1_credit(tmp_path):
     assert proc.returncode == 2 and "--credit applies to mich1 only" in proc.stderr
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_resume_refuses_flags_that_define_another_run_and_a_finished_run_starts_nothing(tmp_path):
     run = tmp_path / "a-run-directory-with-a-name-long-enough-to-pass-the-eighty-columns-of-a-pipe"
     proc = animat("evolve", "--maze", "warehouse", "--generations", 2, "--out", run, "--in-process")

@@ -128,6 +128,7 @@ def test_builtin_specs_hold_the_papers_arms():
     assert {a.config(1).maze.name for a in params.arms} == {"warehouse"}
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_each_run_is_the_run_animat_evolve_makes(tmp_path):
     spec = write_spec(tmp_path)
     animat("experiment", spec, "--in-process", "--out", tmp_path / "exp")
@@ -142,6 +143,7 @@ def test_each_run_is_the_run_animat_evolve_makes(tmp_path):
     assert mine == theirs
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_report_has_the_keys_and_animat_report_rebuilds_it(tmp_path):
     spec = write_spec(tmp_path)
     animat("experiment", spec, "--in-process", "--out", tmp_path / "exp")

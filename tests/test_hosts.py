@@ -65,6 +65,7 @@ def on(ns: str, *args: str) -> list[str]:
     return ["ip", "netns", "exec", ns, sys.executable, "-m", "coordinator.cli", *args]
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 @pytest.mark.skipif(why is not None, reason=why or "")
 def test_run_across_hosts_through_a_router(tmp_path, hosts):
     args = ["--algorithm", "pitt1", "--maze", "corridor", "--seed", "21", "--generations", "3"]

@@ -42,6 +42,7 @@ def assert_image(path, min_px=300):
     assert image[..., :3].std() > 0.05, "blank image"
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 @pytest.mark.parametrize(
     "extra", [[], ["--rays"], ["--activity"], ["--generation", "1", "--start", "closed"]]
 )
@@ -51,6 +52,7 @@ def test_show_draws_the_trajectory(tmp_path, run, extra):
     assert_image(out)
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_show_writes_svg(tmp_path, run):
     out = tmp_path / "show.svg"
     animat("show", run, "-o", out)
@@ -99,6 +101,7 @@ def test_rules_of_a_run_most_active_first(run):
     assert activity == sorted(activity, reverse=True) and all(a > 0 for a in activity)
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_replay_a_saved_rule_set_elsewhere(tmp_path, run):
     out = tmp_path / "replay.png"
     proc = animat("replay", run / "best.json", "--maze", "corridor", "--seed", 2, "-o", out)
@@ -152,6 +155,7 @@ def shown_generations(lines: list[str]) -> list[int]:
     return [int(line.split(" gen ")[1].split()[0]) for line in lines if " gen " in line]
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     workers(1)
     args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
@@ -181,6 +185,7 @@ def test_monitor_follows_a_live_run(tmp_path, router, namespace, workers):
     assert all(line.startswith("watched  ") for line in lines), lines
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_monitor_reports_a_run_whose_coordinator_was_killed(tmp_path, router, namespace, workers):
     workers(1)
     args = ["--maze", "warehouse", "--generations", "400", "--connect", router, "--namespace", namespace]
@@ -251,6 +256,7 @@ def test_export_and_rules_errors(tmp_path):
     assert proc.returncode == 2 and "no such rule set file" in proc.stderr
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_results_of_a_run_with_four_input_mfs(tmp_path):
     config = tmp_path / "four.toml"
     config.write_text("[fuzzy]\ninput_centres = [0.0, 1.0, 2.5, 5.0]\n[pitt1]\nn_input_mfs = 4\n")

@@ -67,6 +67,7 @@ def test_worker_says_when_it_waits_joins_and_leaves(namespace):
     assert re.fullmatch(r"animat: worker talker left after \d+ s \(0 evaluations served, 0 errors\)\n", err)
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_a_coordinator_with_no_workers_says_how_long_and_how_to_bound_it(tmp_path, router, namespace):
     coordinator = spawn("evolve", "--connect", router, "--namespace", namespace, "--out", tmp_path / "r")
     try:
