@@ -59,6 +59,6 @@ def test_head_against_the_working_tree_prints_both_columns_and_ratios():
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     assert "(higher is better)" in cells[0]
     assert all(cells[1:]) and "missing" not in rows[0]
-    float(cells[3])  # the ratio (one round: no range)
+    float(cells[3].split()[0])  # the ratio, then its range over rounds
     assert "Load average" in proc.stdout and "at end" in proc.stdout
     assert worktrees() == before  # the temporary worktree is gone
