@@ -27,10 +27,10 @@ pytestmark = pytest.mark.slow
 
 
 def start_chain(procs, router, namespace, robot, sim=("--lockstep",), worker=(), ros="bridge"):
-    """robot-sim and robot-worker (reset by the simulator's service); the worker's id is ``robot``."""
-    sim_proc = spawn(
-        "robot-sim", "--robot", robot, "--maze", "corridor", "--ros", ros, "--connect", router, *sim
-    )
+    """robot-sim and robot-worker (reset by the simulator's service); the worker's id is ``robot``.
+    With ``ros`` dds both are ROS 2 nodes over DDS, the stand-in on no zenoh network at all."""
+    net = () if ros == "dds" else ("--connect", router)
+    sim_proc = spawn("robot-sim", "--robot", robot, "--maze", "corridor", "--ros", ros, *net, *sim)
     procs.append(sim_proc)
     assert "robot-sim" in sim_proc.stdout.readline(), sim_proc.stderr.read()
     worker_proc = spawn(

@@ -42,6 +42,7 @@ from shared.rules import random_rule_set  # noqa: E402
 from shared.sim import Robot  # noqa: E402
 from tests.conftest import wait_for_workers  # noqa: E402
 from tests.helpers import animat, spawn  # noqa: E402
+from tests.test_robot_chain import start_chain  # noqa: E402
 
 HASHED = [
     messages.TWIST,
@@ -179,29 +180,9 @@ class Commands:
         return [(t, m.twist if isinstance(m, TwistStamped) else m) for t, m in self.samples]
 
 
-def start_dds_chain(procs, router, namespace, robot, sim=("--lockstep",), worker=(), maze="corridor"):
+def start_dds_chain(procs, router, namespace, robot, sim=("--lockstep",), worker=()):
     """robot-sim and robot-worker, both real ROS 2 nodes over DDS; the worker joins the pool over zenoh."""
-    sim_proc = spawn("robot-sim", "--robot", robot, "--maze", maze, "--ros", "dds", *sim)
-    procs.append(sim_proc)
-    assert "robot-sim" in sim_proc.stdout.readline(), sim_proc.stderr.read()
-    worker_proc = spawn(
-        "robot-worker",
-        "--robot",
-        robot,
-        "--ros",
-        "dds",
-        "--reset",
-        "service:reset_positions",
-        "--connect",
-        router,
-        "--namespace",
-        namespace,
-        "--id",
-        robot,
-        *worker,
-    )
-    procs.append(worker_proc)
-    return sim_proc, worker_proc
+    return start_chain(procs, router, namespace, robot, sim, worker, ros="dds")
 
 
 def request(max_steps: int, seed: int = 0, maze: str = "corridor") -> bytes:
@@ -410,8 +391,6 @@ def test_lockstep_equals_the_simulator_on_a_busy_machine(
     if ros == "dds":
         start_dds_chain(procs, router, namespace, robot)
     else:
-        from tests.test_robot_chain import start_chain
-
         start_chain(procs, router, namespace, robot)
     wait_for_workers(session, namespace, 1)
     animat(
