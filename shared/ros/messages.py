@@ -265,10 +265,6 @@ BEAM_WINDOW_DEG = 3.0
 """Default half-width (degrees) of the window of beams around each sensor angle (``--beam-window``)."""
 
 
-def _wrap(angles: np.ndarray) -> np.ndarray:
-    return (angles + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def scan_readings(
     scan: object,
     angles: tuple[float, ...],
