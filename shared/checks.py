@@ -47,4 +47,7 @@ def numbers(what: str, value: object, n: int | None = None, **limits: float) -> 
 
 
 def _is_number(value: object) -> bool:
+    kind = type(value)
+    if kind is float or kind is int:  # the common case, without the ABC check's cost
+        return True
     return isinstance(value, _numbers.Real) and not isinstance(value, bool)

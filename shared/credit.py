@@ -49,6 +49,8 @@ def uncovered_situations(codes: np.ndarray, n_input_mfs: int) -> tuple[np.ndarra
     """Distinct situation codes (T,) (-1 = covered step) as MF ids (U, 5) and step counts (U,)."""
     codes = np.asarray(codes)
     codes = codes[codes >= 0]
+    if not len(codes):
+        return np.zeros((0, N_SENSORS), np.int64), np.zeros(0, np.int64)
     unique, first, counts = np.unique(codes, return_index=True, return_counts=True)
     order = np.argsort(first, kind="stable")
     unique, counts = unique[order], counts[order]

@@ -24,13 +24,19 @@ _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _TWO_PI = 2.0 * math.pi
 _2_POW_M53 = 2.0**-53
+_SLACK = 1.0 + 1e-9
+"""A box is skipped only beyond this factor of the reach: its computed hit is then surely farther."""
 
 
 @_jit
-def ray_distance(x, y, direction, width, height, boxes):
-    """Distance from (x, y) inside the walls along ``direction`` to the first wall or box edge."""
+def ray_distance(x, y, direction, width, height, boxes, near, reach):
+    """min(reach, distance from (x, y) inside the walls along ``direction`` to the first wall or box edge).
+
+    near: (K,) lower bounds on each box's distance from (x, y) (``box_gaps``; zeros: none
+    known); a box more than ``reach`` (or the nearest hit so far) away is not tested.
+    """
     dx, dy = math.cos(direction), math.sin(direction)
-    t = math.inf
+    t = reach
     if dx > _TINY:
         t = min(t, (width - x) / dx)
     elif dx < -_TINY:
@@ -43,6 +49,8 @@ def ray_distance(x, y, direction, width, height, boxes):
     inv_x = 0.0 if flat_x else 1.0 / dx
     inv_y = 0.0 if flat_y else 1.0 / dy
     for k in range(boxes.shape[0]):
+        if near[k] > t * _SLACK:
+            continue
         x0, y0, x1, y1 = boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3]
         if flat_x:
             if x < x0 or x > x1:
@@ -62,6 +70,19 @@ def ray_distance(x, y, direction, width, height, boxes):
         if enter <= leave and leave >= 0.0:
             t = min(t, max(enter, 0.0))
     return t
+
+
+@_jit
+def box_gaps(x, y, radius, boxes, near):
+    """Per box k, near[k] = max of its x and y gaps from (x, y) (a lower bound on its distance);
+    True at once (near partly written) if a box lies within ``radius`` of (x, y)."""
+    for k in range(boxes.shape[0]):
+        gx = max(max(boxes[k, 0] - x, x - boxes[k, 2]), 0.0)
+        gy = max(max(boxes[k, 1] - y, y - boxes[k, 3]), 0.0)
+        if math.sqrt(gx * gx + gy * gy) <= radius:
+            return True
+        near[k] = max(gx, gy)
+    return False
 
 
 @_jit
@@ -192,12 +213,12 @@ def _linear_piece(a, b, t):
 
 
 @_jit
-def centroid(strengths, centres, pts):
+def centroid(strengths, centres):
     """Exact centroid of max_k min(strengths[k], MF_k) over [centres[0], centres[-1]]; 0 if empty.
 
     Strengths lie in [0, 1]. Between centres j and j+1 the aggregate is
     max(min(a, 1-t), min(b, t)), linear between the sorted points
-    0 < {1/2, a, b, 1-a, 1-b} < 1. ``pts`` is (5,) scratch space.
+    0 < {1/2, a, b, 1-a, 1-b} < 1.
     """
     area = 0.0
     moment = 0.0
@@ -205,20 +226,16 @@ def centroid(strengths, centres, pts):
         a, b = strengths[j], strengths[j + 1]
         if a <= 0.0 and b <= 0.0:
             continue
-        pts[0], pts[1], pts[2], pts[3], pts[4] = 0.5, a, b, 1.0 - a, 1.0 - b
-        for i in range(1, 5):
-            v = pts[i]
-            k = i
-            while k > 0 and pts[k - 1] > v:
-                pts[k] = pts[k - 1]
-                k -= 1
-            pts[k] = v
+        # sorted without branches: of a and 1 - a one is <= 1/2 <= the other (so for b)
+        a_low, a_high = min(a, 1.0 - a), max(a, 1.0 - a)
+        b_low, b_high = min(b, 1.0 - b), max(b, 1.0 - b)
+        ends = (min(a_low, b_low), max(a_low, b_low), 0.5, min(a_high, b_high), max(a_high, b_high), 1.0)
         i0 = 0.0
         i1 = 0.0
         t0 = 0.0
         f0 = _linear_piece(a, b, 0.0)
         for i in range(6):
-            t1 = pts[i] if i < 5 else 1.0
+            t1 = ends[i]
             f1 = _linear_piece(a, b, t1)
             dt = t1 - t0
             i0 += dt * (f0 + f1) * 0.5
@@ -235,30 +252,56 @@ def centroid(strengths, centres, pts):
 @_jit
 def centroid_many(strengths, centres, out):
     """Centroids of rows of output-MF strengths (N, K) -> out (N,)."""
-    pts = np.empty(5)
     for i in range(strengths.shape[0]):
-        out[i] = centroid(strengths[i], centres, pts)
+        out[i] = centroid(strengths[i], centres)
 
 
 @_jit
-def _strengths(rules, mu, cutoff, act, agg, w):
-    """Firing strengths of rules (R, 6) given memberships mu (S, M); returns how many take part.
+def rule_indices(rules, n_input_mfs):
+    """Rules (R, 6) with 1-based MF ids -> (R, 6) 0-based indices: input field s into the
+    flattened memberships (S * M,) as s * M + id - 1, the output field as id - 1."""
+    n_sensors = rules.shape[1] - 1
+    idx = np.empty(rules.shape, np.int64)
+    for r in range(rules.shape[0]):
+        for s in range(n_sensors):
+            idx[r, s] = s * n_input_mfs + rules[r, s] - 1
+        idx[r, n_sensors] = rules[r, n_sensors] - 1
+    return idx
+
+
+@_jit
+def _strength(idx, r, mu):
+    """Raw firing strength of rule r: the product, in sensor order, of its memberships in mu (S * M,).
+
+    Stops at the first zero factor (every later product is 0 too: memberships are finite and >= 0).
+    """
+    n_sensors = idx.shape[1] - 1
+    v = mu[idx[r, 0]]
+    s = 1
+    while s < n_sensors and v != 0.0:
+        v *= mu[idx[r, s]]
+        s += 1
+    return v
+
+
+@_jit
+def _strengths(idx, mu, cutoff, act, agg, w):
+    """Firing strengths of rules ``idx`` (R, 6) (``rule_indices``) given memberships mu (S * M,);
+    returns how many take part.
 
     Writes each rule's taking-part strength (>= cutoff, else 0) to ``w`` (R,), adds
     it to ``act`` (R,) and writes each output MF's max taking-part strength to ``agg`` (K,).
     """
     agg[:] = 0.0
-    n_sensors = mu.shape[0]
+    n_sensors = idx.shape[1] - 1
     taking = 0
-    for r in range(rules.shape[0]):
-        v = mu[0, rules[r, 0] - 1]
-        for s in range(1, n_sensors):
-            v *= mu[s, rules[r, s] - 1]
+    for r in range(idx.shape[0]):
+        v = _strength(idx, r, mu)
         if v >= cutoff:
             taking += 1
             w[r] = v
             act[r] += v
-            k = rules[r, n_sensors] - 1
+            k = idx[r, n_sensors]
             if v > agg[k]:
                 agg[k] = v
         else:
@@ -336,41 +379,43 @@ def credit_many(strengths, distance, collided, cutoff, window, mu, progress, bla
 @_jit
 def strengths_many(rules, distances, input_centres, out):
     """Raw firing strengths: distances (N, S) -> out (N, R), before the cut-off."""
-    n_sensors = distances.shape[1]
-    mu = np.empty((n_sensors, input_centres.shape[0]))
+    n_sensors, n_mfs = distances.shape[1], input_centres.shape[0]
+    idx = rule_indices(rules, n_mfs)
+    mu = np.empty((n_sensors, n_mfs))
+    flat = mu.reshape(n_sensors * n_mfs)
     for i in range(distances.shape[0]):
         for s in range(n_sensors):
             memberships(distances[i, s], input_centres, mu[s])
         for r in range(rules.shape[0]):
-            w = mu[0, rules[r, 0] - 1]
-            for s in range(1, n_sensors):
-                w *= mu[s, rules[r, s] - 1]
-            out[i, r] = w
+            out[i, r] = _strength(idx, r, flat)
 
 
 @_jit
 def steer_many(rules, distances, input_centres, output_centres, cutoff, out):
     """Steering angles: distances (N, S) -> out (N,) in rad, + = clockwise."""
-    n_sensors = distances.shape[1]
-    mu = np.empty((n_sensors, input_centres.shape[0]))
+    n_sensors, n_mfs = distances.shape[1], input_centres.shape[0]
+    idx = rule_indices(rules, n_mfs)
+    mu = np.empty((n_sensors, n_mfs))
+    flat = mu.reshape(n_sensors * n_mfs)
     act = np.zeros(rules.shape[0])
     w = np.empty(rules.shape[0])
     agg = np.empty(output_centres.shape[0])
-    pts = np.empty(5)
     for i in range(distances.shape[0]):
         for s in range(n_sensors):
             memberships(distances[i, s], input_centres, mu[s])
-        _strengths(rules, mu, cutoff, act, agg, w)
-        out[i] = centroid(agg, output_centres, pts)
+        _strengths(idx, flat, cutoff, act, agg, w)
+        out[i] = centroid(agg, output_centres)
 
 
 @_jit
 def sense_many(x, y, heading, angles, max_range, width, height, boxes, out):
     """Noise-free ranges: poses (N,) -> out (N, len(angles)), clipped to max_range."""
+    near = np.zeros(boxes.shape[0])
     for i in range(x.shape[0]):
         for s in range(angles.shape[0]):
-            d = ray_distance(x[i], y[i], heading[i] + angles[s], width, height, boxes)
-            out[i, s] = min(d, max_range)
+            out[i, s] = ray_distance(
+                x[i], y[i], heading[i] + angles[s], width, height, boxes, near, max_range
+            )
 
 
 @_jit
@@ -406,6 +451,7 @@ def trials(
     steps,
     activity,
     trajectory,
+    credit,
     blame_window,
     recent,
     progress,
@@ -418,11 +464,11 @@ def trials(
     seeds: (B,) uint64 trial seeds of the sensor noise, drawn only when noise_sigma > 0
     (``sensor_normal``; noise = noise_bias + noise_sigma * z). Outputs: distance (B,), collided (B,),
     steps (B,), activity (B, R), trajectory (B, T', 3) float32 (T' = 0: not recorded).
-    Credit outputs (Mich1): progress (B, R), per rule the sum over steps of its
-    taking-part strength times the step's gain in D (m); blame (B, R), after a
-    collision the sum of its taking-part strengths over the last ``blame_window``
-    steps; situations (B, max_steps), per step the ``situation`` code of a step on
-    which no rule took part, else -1.
+    Credit outputs (Mich1), written only if ``credit``: progress (B, R), per rule the sum over
+    steps of its taking-part strength times the step's gain in D (m); blame (B, R), after a
+    collision the sum of its taking-part strengths over the last ``blame_window`` steps;
+    situations (B, max_steps), per step the ``situation`` code of a step on which no rule
+    took part, else -1.
 
     The trial state is read and written back, so calls with increasing ``until``
     continue the trials exactly: pose (B, 3) (start at ``start``), distance,
@@ -432,17 +478,20 @@ def trials(
     """
     speed, dt, max_turn_rate, radius, max_range = robot[0], robot[1], robot[2], robot[3], robot[4]
     bias, sigma = robot[5], robot[6]
-    n_sensors = angles.shape[0]
-    mu = np.empty((n_sensors, input_centres.shape[0]))
+    n_sensors, n_mfs = angles.shape[0], input_centres.shape[0]
+    mu = np.empty((n_sensors, n_mfs))
+    flat = mu.reshape(n_sensors * n_mfs)
     agg = np.empty(output_centres.shape[0])
-    pts = np.empty(5)
     noisy = sigma > 0.0 or bias != 0.0
     record = trajectory.shape[1] > 0
+    blamed = credit and blame_window > 0
     w = np.empty(rule_sets.shape[1])
+    near = np.empty(boxes.shape[0])
     for b in range(rule_sets.shape[0]):
         if collided[b]:
             continue
-        rules = rule_sets[b]
+        idx = rule_indices(rule_sets[b], n_mfs)
+        box_gaps(pose[b, 0], pose[b, 1], -1.0, boxes, near)
         act = activity[b]
         x, y, psi = pose[b, 0], pose[b, 1], pose[b, 2]
         reach = distance[b]
@@ -450,28 +499,29 @@ def trials(
         n = steps[b]
         while n < until:
             for s in range(n_sensors):
-                d = min(ray_distance(x, y, psi + angles[s], width, height, boxes), max_range)
+                d = ray_distance(x, y, psi + angles[s], width, height, boxes, near, max_range)
                 if noisy:
                     e = bias + sigma * sensor_normal(seeds[b], n, s, n_sensors) if sigma > 0.0 else bias
                     d = min(max(d + e, 0.0), max_range)
                 memberships(d, input_centres, mu[s])
-            row = recent[b, n % blame_window] if blame_window > 0 else w
-            if _strengths(rules, mu, cutoff, act, agg, row) == 0:
+            row = recent[b, n % blame_window] if blamed else w
+            if _strengths(idx, flat, cutoff, act, agg, row) == 0 and credit:
                 situations[b, n] = situation(mu)
-            theta = centroid(agg, output_centres, pts)
+            theta = centroid(agg, output_centres)
             x, y, psi = move(x, y, psi, theta, speed, dt, max_turn_rate)
             new_reach = max(reach, math.hypot(x - start[0], y - start[1]))
-            _credit_step(progress[b], row, new_reach - reach)
+            if credit:
+                _credit_step(progress[b], row, new_reach - reach)
             reach = new_reach
             if record:
                 trajectory[b, n, 0] = x
                 trajectory[b, n, 1] = y
                 trajectory[b, n, 2] = psi
             n += 1
-            if clearance(x, y, width, height, boxes) <= radius:
+            if min(min(x, width - x), min(y, height - y)) <= radius or box_gaps(x, y, radius, boxes, near):
                 hit = True
                 break
-        if hit and blame_window > 0:
+        if hit and blamed:
             _blame(recent[b], n, blame_window, blame[b])
         pose[b, 0], pose[b, 1], pose[b, 2] = x, y, psi
         distance[b] = reach

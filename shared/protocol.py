@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import msgpack
@@ -24,7 +25,7 @@ from shared.maze import Maze
 from shared.rules import FIELDS, N_SENSORS, validate_rule_set
 from shared.sim import Robot, TrialResult
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 DEFAULT_NAMESPACE = "animat"
 MAX_REQUEST_BYTES = 4 * 1024 * 1024
 """Default largest request a worker accepts (bytes); a Pitt1 generation is ~15 kB."""
@@ -201,27 +202,79 @@ class Request:
     blame_window: int = BLAME_WINDOW
     timeout: float | None = None
     """s from the request's arrival after which the worker abandons it (None: the worker's own limit)."""
+    credit: bool = True
+    """Report the per-rule credit (progress, blame, uncovered); False: those fields are empty."""
+
+
+class RequestEncoder:
+    """Encodes the requests of one run: its trial settings (maze, start, robot, fuzzy system,
+    max_steps, blame_window, credit) are packed once, as the map entries every request repeats."""
+
+    def __init__(
+        self,
+        maze: Maze,
+        start: str | None,
+        robot: Robot,
+        fuzzy: FuzzySystem,
+        max_steps: int,
+        blame_window: int = BLAME_WINDOW,
+        credit: bool = True,
+    ) -> None:
+        fixed = {
+            "maze": maze.to_dict(),
+            "start": start,
+            "robot": dataclasses.asdict(robot),
+            "fuzzy": dataclasses.asdict(fuzzy),
+            "max_steps": int(max_steps),
+            "blame_window": int(blame_window),
+            "credit": bool(credit),
+        }
+        self._packer = msgpack.Packer(use_bin_type=True)
+        self._count = len(fixed)
+        self._fixed = b"".join(self._packer.pack(k) + self._packer.pack(v) for k, v in fixed.items())
+
+    @classmethod
+    def of(cls, req: Request) -> RequestEncoder:
+        return cls(req.maze, req.start, req.robot, req.fuzzy, req.max_steps, req.blame_window, req.credit)
+
+    def encode(
+        self,
+        rule_sets: np.ndarray,
+        seeds: np.ndarray,
+        *,
+        trajectories: bool = True,
+        request_id: str = "",
+        timeout: float | None = None,
+    ) -> bytes:
+        """One request's payload: a msgpack map of the fixed entries and this request's own."""
+        rule_sets = np.asarray(rule_sets)
+        own = {
+            "protocol": PROTOCOL_VERSION,
+            "request_id": request_id,
+            "rule_sets": {"shape": list(rule_sets.shape), "data": rule_sets.astype("<i4").tobytes()},
+            "seeds": [int(s) for s in seeds],
+            "trajectories": bool(trajectories),
+        }
+        if timeout is not None:
+            own["timeout"] = float(timeout)
+        pack = self._packer.pack
+        return b"".join(
+            [
+                self._packer.pack_map_header(self._count + len(own)),
+                *(pack(k) + pack(v) for k, v in own.items()),
+                self._fixed,
+            ]
+        )
 
 
 def encode_request(req: Request) -> bytes:
-    rule_sets = np.asarray(req.rule_sets)
-    timeout = {} if req.timeout is None else {"timeout": float(req.timeout)}
-    return msgpack.packb(
-        {
-            "protocol": PROTOCOL_VERSION,
-            "request_id": req.request_id,
-            "rule_sets": {"shape": list(rule_sets.shape), "data": rule_sets.astype("<i4").tobytes()},
-            "seeds": [int(s) for s in req.seeds],
-            "maze": req.maze.to_dict(),
-            "start": req.start,
-            "robot": dataclasses.asdict(req.robot),
-            "fuzzy": dataclasses.asdict(req.fuzzy),
-            "max_steps": int(req.max_steps),
-            "trajectories": bool(req.trajectories),
-            "blame_window": int(req.blame_window),
-            **timeout,
-        },
-        use_bin_type=True,
+    """One request's payload (a run's dispatcher keeps a :class:`RequestEncoder` instead)."""
+    return RequestEncoder.of(req).encode(
+        req.rule_sets,
+        req.seeds,
+        trajectories=req.trajectories,
+        request_id=req.request_id,
+        timeout=req.timeout,
     )
 
 
@@ -265,64 +318,100 @@ def _unpack(payload: bytes, max_bytes: int, what: str, use_list: bool = True) ->
     return doc
 
 
-def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Request:
-    """Parse and validate a request; ProtocolError names the first thing wrong.
+SETTINGS_CACHED = 16
+"""Trial settings (maze, start, robot, fuzzy system) a :class:`RequestDecoder` keeps validated."""
+_SETTINGS_CACHED_BYTES = 64 * 1024
+"""Largest packed settings kept (a maze of ~2000 obstacles); larger ones are validated every time."""
 
-    Rule sets are not validated here: a bad rule set is a per-candidate error.
-    """
-    doc = _unpack(payload, max_bytes, "request", use_list=False)  # tuples: 2.5x faster for big mazes
-    packed = _field(doc, "rule_sets", dict)
-    shape = packed.get("shape")
-    data = packed.get("data")
-    if not (
-        isinstance(shape, tuple)
-        and len(shape) == 3
-        and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
-        and shape[2] == len(FIELDS)
-    ):
-        raise ProtocolError(
-            f"rule_sets.shape must be [B, R, 6] of positive integers, got {checks.short(shape)}"
-        )
-    if not isinstance(data, bytes) or len(data) != 4 * shape[0] * shape[1] * shape[2]:
-        raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
-    rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
-    seeds = _field(doc, "seeds", tuple)
-    if len(seeds) != shape[0] or not all(
-        isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63 for s in seeds
-    ):
-        raise ProtocolError(f"seeds must be {shape[0]} integers in [0, 2**63), one per rule set")
-    try:
-        maze = Maze.from_dict(_field(doc, "maze", dict), where="request maze")
+
+class RequestDecoder:
+    """Parses and validates requests; the trial settings a run repeats in every request are
+    validated once and kept (the last :data:`SETTINGS_CACHED`, keyed by their exact contents)."""
+
+    def __init__(self, max_bytes: int = MAX_REQUEST_BYTES, cached: int = SETTINGS_CACHED) -> None:
+        self.max_bytes = max_bytes
+        self.cached = cached
+        self._settings: OrderedDict[bytes, tuple[Maze, Robot, FuzzySystem]] = OrderedDict()
+
+    def _trial_settings(self, doc: dict) -> tuple[Maze, str | None, Robot, FuzzySystem]:
         start = doc.get("start")
         if start is not None and not isinstance(start, str):
             raise ProtocolError("request field 'start' must be a string or nil")
-        maze.start_pose(start)
-        robot = Robot(**_field(doc, "robot", dict))
-        fuzzy = FuzzySystem(**_field(doc, "fuzzy", dict))
-    except TypeError as exc:
-        raise ProtocolError(f"request has a bad robot or fuzzy setting ({checks.short(str(exc))})") from None
-    max_steps = _field(doc, "max_steps", int)
-    if not 1 <= max_steps <= MAX_STEPS:
-        raise ProtocolError(f"max_steps must lie in 1..{MAX_STEPS}, got {max_steps}")
-    blame_window = _optional(doc, "blame_window", int, BLAME_WINDOW)
-    if isinstance(blame_window, bool) or not 0 <= blame_window <= 1_000_000:
-        raise ProtocolError(f"blame_window must lie in 0..1000000, got {blame_window}")
-    timeout = doc.get("timeout")
-    if timeout is not None:
-        timeout = checks.number("request field 'timeout'", timeout, positive=True)
-    return Request(
-        rule_sets=rule_sets,
-        seeds=np.array(seeds, dtype=np.int64),
-        maze=maze,
-        start=start,
-        robot=robot,
-        fuzzy=fuzzy,
-        max_steps=max_steps,
-        trajectories=_optional(doc, "trajectories", bool, True),
-        request_id=_optional(doc, "request_id", str, ""),
-        blame_window=blame_window,
-        timeout=timeout,
-    )
+        parts = (_field(doc, "maze", dict), start, _field(doc, "robot", dict), _field(doc, "fuzzy", dict))
+        key = msgpack.packb(parts, use_bin_type=True)
+        if key in self._settings:
+            self._settings.move_to_end(key)
+            return (self._settings[key][0], start, *self._settings[key][1:])
+        try:
+            maze = Maze.from_dict(parts[0], where="request maze")
+            maze.start_pose(start)
+            robot = Robot(**parts[2])
+            fuzzy = FuzzySystem(**parts[3])
+        except TypeError as exc:
+            raise ProtocolError(
+                f"request has a bad robot or fuzzy setting ({checks.short(str(exc))})"
+            ) from None
+        if self.cached and len(key) <= _SETTINGS_CACHED_BYTES:
+            self._settings[key] = (maze, robot, fuzzy)
+            while len(self._settings) > self.cached:
+                self._settings.popitem(last=False)
+        return maze, start, robot, fuzzy
+
+    def decode(self, payload: bytes) -> Request:
+        """Parse and validate a request; ProtocolError names the first thing wrong.
+
+        Rule sets are not validated here: a bad rule set is a per-candidate error.
+        """
+        doc = _unpack(payload, self.max_bytes, "request", use_list=False)  # tuples: 2.5x faster for big mazes
+        packed = _field(doc, "rule_sets", dict)
+        shape = packed.get("shape")
+        data = packed.get("data")
+        if not (
+            isinstance(shape, tuple)
+            and len(shape) == 3
+            and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape)
+            and shape[2] == len(FIELDS)
+        ):
+            raise ProtocolError(
+                f"rule_sets.shape must be [B, R, 6] of positive integers, got {checks.short(shape)}"
+            )
+        if not isinstance(data, bytes) or len(data) != 4 * shape[0] * shape[1] * shape[2]:
+            raise ProtocolError(f"rule_sets.data must be {shape} int32 little-endian bytes")
+        rule_sets = np.frombuffer(data, dtype="<i4").reshape(shape).astype(np.int64)
+        seeds = _field(doc, "seeds", tuple)
+        if len(seeds) != shape[0] or not all(
+            isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**63 for s in seeds
+        ):
+            raise ProtocolError(f"seeds must be {shape[0]} integers in [0, 2**63), one per rule set")
+        maze, start, robot, fuzzy = self._trial_settings(doc)
+        max_steps = _field(doc, "max_steps", int)
+        if not 1 <= max_steps <= MAX_STEPS:
+            raise ProtocolError(f"max_steps must lie in 1..{MAX_STEPS}, got {max_steps}")
+        blame_window = _optional(doc, "blame_window", int, BLAME_WINDOW)
+        if isinstance(blame_window, bool) or not 0 <= blame_window <= 1_000_000:
+            raise ProtocolError(f"blame_window must lie in 0..1000000, got {blame_window}")
+        timeout = doc.get("timeout")
+        if timeout is not None:
+            timeout = checks.number("request field 'timeout'", timeout, positive=True)
+        return Request(
+            rule_sets=rule_sets,
+            seeds=np.array(seeds, dtype=np.int64),
+            maze=maze,
+            start=start,
+            robot=robot,
+            fuzzy=fuzzy,
+            max_steps=max_steps,
+            trajectories=_optional(doc, "trajectories", bool, True),
+            request_id=_optional(doc, "request_id", str, ""),
+            blame_window=blame_window,
+            timeout=timeout,
+            credit=_optional(doc, "credit", bool, True),
+        )
+
+
+def decode_request(payload: bytes, max_bytes: int = MAX_REQUEST_BYTES) -> Request:
+    """Parse and validate one request (a worker keeps a :class:`RequestDecoder` instead)."""
+    return RequestDecoder(max_bytes, cached=0).decode(payload)
 
 
 def check_candidate(req: Request, index: int) -> str | None:

@@ -37,18 +37,26 @@ def validate_rule_set(
     return arr
 
 
-def validate_rule_sets(rule_sets: object, **limits: int) -> np.ndarray:
-    """Return ``rule_sets`` as int64 (B, R, 6), validating each rule set."""
+def validate_rule_sets(
+    rule_sets: object, n_input_mfs: int = N_INPUT_MFS, n_output_mfs: int = N_OUTPUT_MFS
+) -> np.ndarray:
+    """Return ``rule_sets`` as int64 (B, R, 6), validating each rule set (checked as one array)."""
     arr = np.asarray(rule_sets)
     if arr.ndim != 3:
         raise ValueError(f"rule sets must have shape (B, R, 6), got {arr.shape}")
-    out = np.empty(arr.shape, dtype=np.int64)
-    for b in range(arr.shape[0]):
-        try:
-            out[b] = validate_rule_set(arr[b], **limits)
-        except ValueError as exc:
-            raise ValueError(f"rule set {b}: {exc}") from None
-    return out
+    limits = np.array([n_input_mfs] * N_SENSORS + [n_output_mfs])
+    if (
+        arr.dtype.kind not in "iu"
+        or arr.shape[1:2] == (0,)
+        or arr.shape[2] != len(FIELDS)
+        or ((arr < 1) | (arr > limits)).any()
+    ):
+        for b in range(arr.shape[0]):
+            try:
+                validate_rule_set(arr[b], n_input_mfs, n_output_mfs)
+            except ValueError as exc:
+                raise ValueError(f"rule set {b}: {exc}") from None
+    return arr.astype(np.int64, copy=False)
 
 
 def random_rule_set(

@@ -103,6 +103,10 @@ class TrialResult:
         )
 
 
+_ROBOT, _FUZZY = Robot(), FuzzySystem()
+"""The defaults, made once: building and validating them costs more than a short trial."""
+
+
 def sensor_normal(seed: object, step: object, sensor: object) -> np.ndarray:
     """The standard normal z of trial seed, step (from 0) and sensor (0..4); each broadcasts.
 
@@ -160,19 +164,22 @@ def run_trials(
     fuzzy: FuzzySystem | None = None,
     max_steps: int = MAX_STEPS,
     record_trajectory: bool = True,
+    credit: bool = True,
     blame_window: int = BLAME_WINDOW,
     abandon: Callable[[], bool] | None = None,
 ) -> list[TrialResult]:
     """Trials of rule sets (B, R, 6) in lock-step, one seed (B,) each (default 0).
 
+    credit: compute the per-rule credit (progress, blame, uncovered; ``shared.credit``), which
+    only Mich1's credit variants use; without it those fields are empty and the trial is faster.
     blame_window: steps before a collision whose taking-part rules are blamed (``blame``).
     With ``abandon``, the steps run in chunks of about :data:`CHUNK_WORK` and
     ``abandon()`` is asked between chunks; True stops the trials with
     :class:`Abandoned`. Chunks continue the trials exactly: the results are
     bit-identical to one unbroken run.
     """
-    robot = robot or Robot()
-    fuzzy = fuzzy or FuzzySystem()
+    robot = robot or _ROBOT
+    fuzzy = fuzzy or _FUZZY
     rule_sets = validate_rule_sets(rule_sets, n_input_mfs=fuzzy.n_input_mfs, n_output_mfs=fuzzy.n_output_mfs)
     n_batch, n_rules = rule_sets.shape[:2]
     seeds = np.zeros(n_batch, dtype=np.int64) if seeds is None else np.asarray(seeds)
@@ -196,44 +203,36 @@ def run_trials(
     steps = np.zeros(n_batch, dtype=np.int64)
     activity = np.zeros((n_batch, n_rules))
     trajectory = np.zeros((n_batch, max_steps if record_trajectory else 0, 3), dtype=np.float32)
-    recent = np.zeros((n_batch, max(min(blame_window, max_steps), 1), n_rules))
-    progress = np.zeros((n_batch, n_rules))
-    blame = np.zeros((n_batch, n_rules))
-    situations = np.full((n_batch, max_steps), -1, dtype=np.int64)
+    window = max(min(blame_window, max_steps), 1) if credit else 1
+    recent = np.zeros((n_batch, window, n_rules if credit else 0))
+    progress = np.zeros((n_batch, n_rules if credit else 0))
+    blame = np.zeros((n_batch, n_rules if credit else 0))
+    situations = np.full((n_batch, max_steps if credit else 0), -1, dtype=np.int64)
     work_per_step = n_batch * (n_rules + n_sensors * (len(maze.obstacles) + 1))
     chunk = max_steps if abandon is None else max(1, CHUNK_WORK // work_per_step)
+    args = (
+        rule_sets,
+        start_pose,
+        seeds.astype(np.uint64),
+        np.array(
+            [
+                *(robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range),
+                *(robot.noise_bias, robot.noise_sigma),
+            ]
+        ),
+        np.array(robot.sensor_angles),
+        np.array(fuzzy.input_centres),
+        np.array(fuzzy.output_centres),
+        float(fuzzy.cutoff),
+    )
+    state = (
+        *(*maze.size, maze._boxes, pose, distance, collided, steps, activity, trajectory),
+        *(bool(credit), int(blame_window), recent, progress, blame, situations),
+    )
     until = 0
     while until < max_steps:
         until = min(until + chunk, max_steps)
-        kernel.trials(
-            rule_sets,
-            start_pose,
-            seeds.astype(np.uint64),
-            np.array(
-                [
-                    *(robot.speed, robot.dt, robot.max_turn_rate, robot.radius, robot.max_range),
-                    *(robot.noise_bias, robot.noise_sigma),
-                ]
-            ),
-            np.array(robot.sensor_angles),
-            np.array(fuzzy.input_centres),
-            np.array(fuzzy.output_centres),
-            float(fuzzy.cutoff),
-            until,
-            *maze.size,
-            maze._boxes,
-            pose,
-            distance,
-            collided,
-            steps,
-            activity,
-            trajectory,
-            int(blame_window),
-            recent,
-            progress,
-            blame,
-            situations,
-        )
+        kernel.trials(*args, until, *state)
         if collided.all():
             break
         if until < max_steps and abandon is not None and abandon():
@@ -252,10 +251,11 @@ def run_trials(
         )
         for b in range(n_batch)
     ]
-    for b, result in enumerate(results):
-        result.uncovered, result.uncovered_steps = uncovered_situations(
-            situations[b, : steps[b]], fuzzy.n_input_mfs
-        )
+    if credit:
+        for b, result in enumerate(results):
+            result.uncovered, result.uncovered_steps = uncovered_situations(
+                situations[b, : steps[b]], fuzzy.n_input_mfs
+            )
     return results
 
 

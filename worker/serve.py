@@ -33,11 +33,11 @@ import zenoh
 from shared.protocol import (
     MAX_REQUEST_BYTES,
     Request,
+    RequestDecoder,
     WorkerInfo,
     alive_key,
     alive_pattern,
     check_size,
-    decode_request,
     encode_error,
     encode_reply,
     eval_key,
@@ -108,6 +108,7 @@ class Worker:
         self.backend = backend
         self.namespace = namespace
         self.max_request_bytes = max_request_bytes
+        self._decoder = RequestDecoder(max_request_bytes)  # used on the main thread only
         self.max_queued = max_queued
         self.max_seconds = max_seconds
         self.stats = {"requests": 0, "evaluations": 0, "errors": 0, "busy": False, "started": time.time()}
@@ -182,7 +183,7 @@ class Worker:
             abandon = _Abandon(self, arrived, self.max_seconds)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
-                req = decode_request(payload, self.max_request_bytes)
+                req = self._decoder.decode(payload)
                 if len(req.rule_sets) > self.info.capacity:
                     raise ValueError(
                         f"request of {len(req.rule_sets)} candidates exceeds this worker's capacity "

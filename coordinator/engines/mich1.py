@@ -47,6 +47,12 @@ class Mich1Config:
     blame_weight: float = 0.01
     covering: int = 10
 
+    @property
+    def needs_credit(self) -> bool:
+        """Whether trials must report per-rule credit (``shared.credit``): every credit but the
+        paper's activity × D."""
+        return self.credit != "paper"
+
     def __post_init__(self) -> None:
         check_positive("mich1.rules", self.rules)
         check_positive("mich1.parents", self.parents)

@@ -50,6 +50,11 @@ class Pitt1Config:
         if self.population < 2:
             raise ValueError(f"pitt1.population must be at least 2, got {self.population}")
 
+    @property
+    def needs_credit(self) -> bool:
+        """Pitt1 selects on D alone: its trials need no per-rule credit (``shared.credit``)."""
+        return False
+
 
 @jit
 def offspring(population, fitness, u, crossover):

@@ -46,11 +46,10 @@ from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
 from shared import zenoh_config
 from shared.protocol import (
     ProtocolError,
-    Request,
+    RequestEncoder,
     alive_pattern,
     decode_error,
     decode_reply,
-    encode_request,
     eval_key,
 )
 from shared.sim import TrialResult
@@ -162,6 +161,9 @@ class ZenohEvaluator:
         )  # fmt: skip
         self.verifier = Verifier(spec, self.table, verify_share, probation)
         self._here = InProcessEvaluator(spec)
+        self._encoder = RequestEncoder(
+            spec.maze, start, spec.robot, spec.fuzzy, spec.max_steps, spec.blame_window, spec.credit
+        )
         self.served_by: list[str] = []
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
@@ -231,15 +233,19 @@ class ZenohEvaluator:
 
         Re-evaluations go to another worker (this process if there is none); the results of a
         worker found wrong are all redone, and the sample is drawn again, until none is wrong.
+        A lone candidate (Mich1's) is the generation's best, so always checked: its check is sent
+        with it, and the two run at once.
         """
         tasks = [_Task(i) for i in range(len(rule_sets))]
-        self._run(tasks, rule_sets, seeds)
+        early = self._run(tasks, rule_sets, seeds, check_lone=len(tasks) == 1)
         results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
         by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
         checked: set[int] = set()
         while todo := self.verifier.to_check(results, by, seeds, checked):
-            checks = [_Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
-            self._run(checks, rule_sets, seeds)
+            ready = {t.index: t for t in early if t.by != by[t.index]}  # by another than the original
+            early = []
+            checks = [ready.get(i) or _Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
+            self._run([c for c in checks if c.result is None], rule_sets, seeds)
             wrong: set[str] = set()
             for c in checks:
                 i = c.index
@@ -263,11 +269,18 @@ class ZenohEvaluator:
         """Candidate ``index`` evaluated in this process (with its trajectory)."""
         return self._here.evaluate(rule_sets[[index]], seeds[[index]])[0]
 
-    def _run(self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray) -> None:
-        """Give every task a result: from the workers, or (where none may take it) from this process."""
+    def _run(
+        self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray, check_lone: bool = False
+    ) -> list[_Task]:
+        """Give every task a result: from the workers, or (where none may take it) from this process.
+
+        check_lone: once the one task is on a simulated worker, also run its check (on another
+        worker, or here while that one works); returns that check (or nothing), finished.
+        """
         pending: deque[_Task] = deque(tasks)
         left = len(tasks)
         waiting_since: float | None = None
+        twins: list[_Task] = []
 
         def requeue(q: _Query, error: str | None) -> None:
             """Send ``q``'s unfinished tasks again; ``error``: a failed try (None: not their fault)."""
@@ -284,6 +297,10 @@ class ZenohEvaluator:
                 trusted = self.table.trusted()
                 left -= self._settle(pending, trusted, rule_sets, seeds)
                 self._dispatch(pending, trusted, rule_sets, seeds, len(tasks))
+                if check_lone and not twins and (twin := self._twin(tasks[0])):
+                    twins.append(twin)
+                    pending.append(twin)
+                    left += 1
                 if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
@@ -301,6 +318,14 @@ class ZenohEvaluator:
         finally:
             for qid in list(self._queries):
                 self._release(self._queries.pop(qid))
+        return twins
+
+    def _twin(self, task: _Task) -> _Task | None:
+        """The check of ``task`` once it is in flight on a simulated worker (None before, or on a robot)."""
+        wid = next((q.worker for q in self._queries.values() if task in q.tasks), None)
+        if wid is None or self.table.kinds.get(wid) != "sim":
+            return None
+        return _Task(task.index, avoid=frozenset({wid}), trajectory=True)
 
     def _release(self, q: _Query) -> None:
         worker = self.table.alive.get(q.worker)
@@ -468,24 +493,15 @@ class ZenohEvaluator:
     def _send(self, wid: str, batch: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray) -> None:
         worker = self.table.alive[wid]
         qid = next(self._ids)
-        s = self.spec
         indices = [t.index for t in batch]
         kind = worker.info.kind
-        timeout = self.timeout or self.timeouts.get(kind) or default_timeout(kind, len(batch), s)
-        payload = encode_request(
-            Request(
-                rule_sets=rule_sets[indices],
-                seeds=seeds[indices],
-                maze=s.maze,
-                start=s.start or s.maze.default_start,
-                robot=s.robot,
-                fuzzy=s.fuzzy,
-                max_steps=s.max_steps,
-                blame_window=s.blame_window,
-                trajectories=batch[0].trajectory or kind != "sim",
-                timeout=timeout,  # the worker abandons what nobody waits for any more
-                request_id=str(qid),
-            )
+        timeout = self.timeout or self.timeouts.get(kind) or default_timeout(kind, len(batch), self.spec)
+        payload = self._encoder.encode(
+            rule_sets[indices],
+            seeds[indices],
+            trajectories=batch[0].trajectory or kind != "sim",
+            timeout=timeout,  # the worker abandons what nobody waits for any more
+            request_id=str(qid),
         )
         self._queries[qid] = _Query(qid, wid, batch, timeout)
         worker.inflight.add(qid)

@@ -29,7 +29,8 @@ class TrialSpec:
     """The fixed part of every trial of a run: where, from where, with what robot and FLS.
 
     blame_window: steps before a collision whose taking-part rules are blamed; adequate_fraction:
-    of the maze's diagonal, for an adequate trial (the run keeps the first).
+    of the maze's diagonal, for an adequate trial (the run keeps the first); credit: trials report
+    per-rule credit (the engine's ``needs_credit``).
     """
 
     maze: Maze
@@ -39,6 +40,7 @@ class TrialSpec:
     max_steps: int
     blame_window: int = BLAME_WINDOW
     adequate_fraction: float = ADEQUATE_FRACTION
+    credit: bool = True
 
 
 class Evaluator(Protocol):
@@ -57,7 +59,7 @@ class InProcessEvaluator:
         s = self.spec
         return run_trials(
             rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy,
-            max_steps=s.max_steps, blame_window=s.blame_window,
+            max_steps=s.max_steps, credit=s.credit, blame_window=s.blame_window,
         )  # fmt: skip
 
     def close(self) -> None:

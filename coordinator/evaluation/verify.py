@@ -39,10 +39,12 @@ def plausibility_error(result: TrialResult, spec: TrialSpec, n_rules: int) -> st
     """Why ``result`` cannot be a trial of ``spec`` with ``n_rules`` rules, or None if it can."""
     if not (math.isfinite(result.distance) and math.isfinite(result.fitness)):
         return f"non-finite fitness {result.fitness!r} or D {result.distance!r}"
-    for name in ("activity", "progress", "blame"):
+    for name in ("activity", "progress", "blame") if spec.credit else ("activity",):
         values = getattr(result, name)
         if len(values) != n_rules or not np.all(np.isfinite(values)):
             return f"{name} must be {n_rules} finite numbers"
+    if not spec.credit and (len(result.progress) or len(result.blame) or len(result.uncovered)):
+        return "per-rule credit the run did not ask for"
     if not 0 <= result.distance <= spec.maze.diagonal:
         return f"D {result.distance!r} m outside 0..{spec.maze.diagonal:g} m (the maze's diagonal)"
     if not 1 <= result.steps <= spec.max_steps:

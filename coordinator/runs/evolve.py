@@ -51,6 +51,7 @@ def trial_spec(config: RunConfig) -> TrialSpec:
         t.max_steps,
         t.blame_window,
         t.adequate_fraction,
+        config.engine.needs_credit,
     )
 
 

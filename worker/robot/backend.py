@@ -509,6 +509,7 @@ class RobotBackend:
             self.setup.limits,
             int(req.seeds[index]),
             req.blame_window,
+            req.credit,
         )
         self.state, self.trial_step, self.trial_max_steps = "running", 0, req.max_steps
         started = time.monotonic()

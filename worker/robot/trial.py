@@ -57,7 +57,7 @@ class RobotTrial:
     also ended by the robot clock reaching max_steps · dt after the first reading.
     The per-step record (raw firing strengths, readings, distance from the start)
     gives the result's per-rule credit through ``shared.credit.trial_credit``,
-    the kernel's own arithmetic.
+    the kernel's own arithmetic (if ``credit``; else those fields are empty).
     """
 
     def __init__(
@@ -70,6 +70,7 @@ class RobotTrial:
         limits: Limits = Limits(),
         seed: int = 0,
         blame_window: int = BLAME_WINDOW,
+        credit: bool = True,
     ) -> None:
         self.controller = FuzzyController(rules, fuzzy)
         self.start, self.robot, self.fuzzy, self.max_steps, self.limits, self.seed = (
@@ -80,7 +81,7 @@ class RobotTrial:
             limits,
             seed,
         )
-        self.blame_window = blame_window
+        self.blame_window, self.credit = blame_window, credit
         self.stop_distance = robot.radius if limits.stop_distance is None else limits.stop_distance
         self.steps = 0
         self.collided = False
@@ -132,16 +133,7 @@ class RobotTrial:
     def result(self, wall_time: float) -> TrialResult:
         """The trial's TrialResult (fitness = D), its trajectory the poses after each step seen."""
         trajectory = np.array(self._poses, dtype=np.float32).reshape(-1, 3)
-        n_rules = len(self.activity)
-        credit = trial_credit(
-            np.array(self._strengths).reshape(-1, n_rules),
-            np.array(self._away),
-            self.collided,
-            np.array(self._readings).reshape(-1, 5),
-            self.fuzzy,
-            self.blame_window,
-        )
-        return TrialResult(
+        result = TrialResult(
             distance=self.distance,
             fitness=self.distance,
             collided=self.collided,
@@ -149,9 +141,18 @@ class RobotTrial:
             activity=self.activity.copy(),
             trajectory=trajectory,
             seed=self.seed,
-            progress=credit.progress,
-            blame=credit.blame,
-            uncovered=credit.uncovered,
-            uncovered_steps=credit.uncovered_steps,
             wall_time=wall_time,
         )
+        if self.credit:
+            n_rules = len(self.activity)
+            credit = trial_credit(
+                np.array(self._strengths).reshape(-1, n_rules),
+                np.array(self._away),
+                self.collided,
+                np.array(self._readings).reshape(-1, 5),
+                self.fuzzy,
+                self.blame_window,
+            )
+            result.progress, result.blame = credit.progress, credit.blame
+            result.uncovered, result.uncovered_steps = credit.uncovered, credit.uncovered_steps
+        return result

@@ -57,7 +57,9 @@ class SimulatedBackend:
                 f"{len(req.maze.obstacles) + 1} walls and obstacles), over this worker's budget of "
                 f"{self.max_work:.3g}"
             )
-        records = 8 * n * (req.max_steps + min(req.blame_window, req.max_steps) * n_rules)
+        records = (
+            8 * n * (req.max_steps + min(req.blame_window, req.max_steps) * n_rules) if req.credit else 0
+        )
         if records > MAX_RECORD_BYTES:
             raise ValueError(
                 f"request needs {records:.3g} bytes of per-step records ({what}, and a blame window of "
@@ -90,6 +92,7 @@ class SimulatedBackend:
                 fuzzy=req.fuzzy,
                 max_steps=req.max_steps,
                 record_trajectory=req.trajectories,
+                credit=req.credit,
                 blame_window=req.blame_window,
                 abandon=abandon,
             )
