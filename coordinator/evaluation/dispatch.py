@@ -233,11 +233,11 @@ class ZenohEvaluator:
 
         Re-evaluations go to another worker (this process if there is none); the results of a
         worker found wrong are all redone, and the sample is drawn again, until none is wrong.
-        A lone candidate (Mich1's) is the generation's best, so always checked: its check is sent
-        with it, and the two run at once.
+        The checks known before any result (the random share; a lone candidate, Mich1's, which
+        is the generation's best) are sent as soon as their candidate is, and run beside them.
         """
         tasks = [_Task(i) for i in range(len(rule_sets))]
-        early = self._run(tasks, rule_sets, seeds, check_lone=len(tasks) == 1)
+        early = self._run(tasks, rule_sets, seeds, self.verifier.known_before(len(tasks), seeds))
         results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
         by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
         checked: set[int] = set()
@@ -270,17 +270,19 @@ class ZenohEvaluator:
         return self._here.evaluate(rule_sets[[index]], seeds[[index]])[0]
 
     def _run(
-        self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray, check_lone: bool = False
+        self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray, early: set[int] = frozenset()
     ) -> list[_Task]:
         """Give every task a result: from the workers, or (where none may take it) from this process.
 
-        check_lone: once the one task is on a simulated worker, also run its check (on another
-        worker, or here while that one works); returns that check (or nothing), finished.
+        early: indices of tasks to check at once: each, once on a simulated worker, gets a check
+        (after the other tasks, on another worker, or here while the workers work). Returns those
+        checks, finished.
         """
         pending: deque[_Task] = deque(tasks)
         left = len(tasks)
         waiting_since: float | None = None
         twins: list[_Task] = []
+        unchecked = [t for t in tasks if t.index in early]
 
         def requeue(q: _Query, error: str | None) -> None:
             """Send ``q``'s unfinished tasks again; ``error``: a failed try (None: not their fault)."""
@@ -297,10 +299,12 @@ class ZenohEvaluator:
                 trusted = self.table.trusted()
                 left -= self._settle(pending, trusted, rule_sets, seeds)
                 self._dispatch(pending, trusted, rule_sets, seeds, len(tasks))
-                if check_lone and not twins and (twin := self._twin(tasks[0])):
-                    twins.append(twin)
-                    pending.append(twin)
-                    left += 1
+                if unchecked and (new := [c for t in unchecked if (c := self._twin(t, len(tasks) == 1))]):
+                    unchecked = [t for t in unchecked if t.index not in {c.index for c in new}]
+                    twins += new
+                    pending.extend(new)
+                    left += len(new)
+                    continue  # send them (or run them here) now, not after the next event
                 if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
@@ -320,12 +324,13 @@ class ZenohEvaluator:
                 self._release(self._queries.pop(qid))
         return twins
 
-    def _twin(self, task: _Task) -> _Task | None:
-        """The check of ``task`` once it is in flight on a simulated worker (None before, or on a robot)."""
+    def _twin(self, task: _Task, lone: bool) -> _Task | None:
+        """The check of ``task`` once it is in flight on a simulated worker (None before, or on a
+        robot); with its trajectory if the candidate is ``lone`` (so kept)."""
         wid = next((q.worker for q in self._queries.values() if task in q.tasks), None)
         if wid is None or self.table.kinds.get(wid) != "sim":
             return None
-        return _Task(task.index, avoid=frozenset({wid}), trajectory=True)
+        return _Task(task.index, avoid=frozenset({wid}), trajectory=lone)
 
     def _release(self, q: _Query) -> None:
         worker = self.table.alive.get(q.worker)
@@ -508,7 +513,8 @@ class ZenohEvaluator:
         reply, done = self._on_reply(qid)
         self.session.get(
             eval_key(self.namespace, wid),
-            zenoh.handlers.Callback(reply, done),
+            # on zenoh's own thread, not a new Python thread per query: the callbacks only queue events
+            zenoh.handlers.Callback(reply, done, indirect=False),
             payload=payload,
             timeout=timeout,
             target=zenoh.QueryTarget.ALL,  # every session answering as wid replies: a doubled id shows

@@ -72,21 +72,23 @@ def kept_indices(results: list[TrialResult], spec: TrialSpec) -> set[int]:
     return kept
 
 
+def random_share(n: int, seeds: np.ndarray, share: float) -> set[int]:
+    """ceil(share × n) distinct indices of n results, drawn from a generator seeded by the first
+    trial seed (so by the run's seed and the generation): known before any result is."""
+    k = min(n, math.ceil(share * n)) if share > 0 else 0
+    if k == n:
+        return set(range(n))  # what drawing all n would give, without seeding a generator
+    if not k:
+        return set()
+    rng = np.random.default_rng([_SAMPLE_TAG, int(seeds[0])])
+    return {int(i) for i in rng.choice(n, size=k, replace=False)}
+
+
 def verification_sample(
     results: list[TrialResult], seeds: np.ndarray, spec: TrialSpec, share: float, on_probation: set[int]
 ) -> set[int]:
-    """Indices of the results to re-evaluate: the kept ones, ``on_probation``, and a random share.
-
-    The random share is ceil(share × n) distinct indices drawn from a generator seeded by
-    the first trial seed (so by the run's seed and the generation).
-    """
-    n = len(results)
-    sample = kept_indices(results, spec) | on_probation
-    k = min(n, math.ceil(share * n)) if share > 0 else 0
-    if k:
-        rng = np.random.default_rng([_SAMPLE_TAG, int(seeds[0])])
-        sample |= {int(i) for i in rng.choice(n, size=k, replace=False)}
-    return sample
+    """Indices of the results to re-evaluate: the kept ones, ``on_probation``, and a random share."""
+    return kept_indices(results, spec) | on_probation | random_share(len(results), seeds, share)
 
 
 class Verifier:
@@ -103,6 +105,11 @@ class Verifier:
         self.table = table
         self.share = share
         self.probation = probation
+
+    def known_before(self, n: int, seeds: np.ndarray) -> set[int]:
+        """Indices of n candidates whose results will be re-evaluated whatever they are (if a
+        simulated worker gives them): the random share, and a lone candidate (kept: the best)."""
+        return random_share(n, seeds, self.share) | ({0} if n == 1 else set())
 
     def repeatable(self, wid: str) -> bool:
         """Whether a result of ``wid`` can be checked by re-evaluation (a simulated worker's)."""
