@@ -12,7 +12,7 @@ from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.maze import Maze
 from shared.protocol import Request, decode_reply, decode_request, encode_reply, encode_request
 from shared.rules import random_rule_set
-from shared.sim import Robot, TrialResult, run_trial
+from shared.sim import Robot, TrialResult, run_trial, run_trials
 
 
 def replay(rules, maze, start=None, max_steps=2000):
@@ -176,3 +176,41 @@ def test_credit_fields_cross_the_wire_exactly():
         np.testing.assert_array_equal(getattr(back, name), getattr(result, name), err_msg=name)
     request = Request(rules[None], np.array([3]), maze, None, Robot(), FuzzySystem(), 100, blame_window=12)
     assert decode_request(encode_request(request)).blame_window == 12
+
+
+def test_trials_without_credit_are_the_same_trials_with_the_credit_fields_empty():
+    maze = Maze.builtin("warehouse")
+    rule_sets = random_rule_set(np.random.default_rng(4), 30, size=(12,))
+    noisy = Robot(noise_sigma=0.05)
+    with_credit = run_trials(rule_sets, maze, seeds=np.arange(12), robot=noisy)
+    without = run_trials(rule_sets, maze, seeds=np.arange(12), robot=noisy, credit=False)
+    assert any(len(r.uncovered) for r in with_credit) and any(r.progress.any() for r in with_credit)
+    for a, b in zip(with_credit, without):
+        assert (a.distance, a.fitness, a.collided, a.steps, a.seed) == (
+            b.distance,
+            b.fitness,
+            b.collided,
+            b.steps,
+            b.seed,
+        )
+        np.testing.assert_array_equal(a.activity, b.activity)
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+        assert len(b.progress) == len(b.blame) == len(b.uncovered) == len(b.uncovered_steps) == 0
+
+
+@pytest.mark.parametrize(
+    "algorithm, credit, needs",
+    [("pitt1", None, False), ("mich1", "paper", False), ("mich1", "progress", True), ("mich1", "zcs", True)],
+)
+def test_trials_compute_credit_only_for_an_engine_that_uses_it(algorithm, credit, needs):
+    from coordinator.runs.config import from_dict
+    from coordinator.runs.evolve import trial_spec
+
+    doc = {"run": {"algorithm": algorithm}} | ({"mich1": {"credit": credit}} if credit else {})
+    config = from_dict(doc)
+    assert config.engine.needs_credit is needs and trial_spec(config).credit is needs
+    rules = random_rule_set(np.random.default_rng(1), 5)[None]
+    request = Request(
+        rules, np.array([0]), Maze.builtin("corridor"), None, Robot(), FuzzySystem(), 50, credit=needs
+    )
+    assert decode_request(encode_request(request)).credit is needs

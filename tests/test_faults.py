@@ -12,6 +12,7 @@ import math
 import re
 import struct
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -23,6 +24,7 @@ from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.protocol import (
     Request,
+    RequestDecoder,
     decode_error,
     decode_reply,
     decode_request,
@@ -305,3 +307,40 @@ def busy_now(session, key: str) -> bool:
     """The worker's ``busy`` as its info queryable says it."""
     (reply,) = [r for r in session.get(key, timeout=5) if r.ok]
     return bool(msgpack.unpackb(reply.ok.payload.to_bytes())["busy"])
+
+
+def test_a_decoder_that_keeps_settings_still_refuses_every_bad_request():
+    decoder = RequestDecoder()
+    good = encode_request(valid_request())
+    assert decoder.decode(good).maze is decoder.decode(good).maze  # validated once, kept
+    bad = msgpack.packb(with_field(("robot", "speed"), math.inf))
+    with pytest.raises(ValueError, match="robot speed must be positive"):
+        decoder.decode(bad)
+    with pytest.raises(ValueError, match="robot speed must be positive"):
+        decoder.decode(bad)  # a refused setting is never kept
+    other_start = with_field(("start",), "attic")
+    with pytest.raises(ValueError, match="unknown start 'attic'"):
+        decoder.decode(msgpack.packb(other_start))
+    named = decoder.decode(msgpack.packb(with_field(("start",), "left")))
+    assert named.start == "left" and decoder.decode(good).start is None
+
+
+def test_a_decoder_keeps_a_bounded_number_of_settings():
+    decoder = RequestDecoder(cached=4)
+    for i in range(10):
+        decoder.decode(msgpack.packb(with_field(("maze", "name"), f"maze {i}")))
+    assert len(decoder._settings) == 4
+    assert decoder.decode(msgpack.packb(with_field(("maze", "name"), "maze 9"))).maze.name == "maze 9"
+
+
+def test_the_worked_example_in_the_protocol_doc_is_what_the_encoder_writes():
+    doc = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    dump = doc[doc.index("### Encoder check") :].split("```")[1]
+    expected = bytes.fromhex("".join(line[6:] for line in dump.strip().splitlines()))
+    maze = Maze.from_dict({"name": "m", "size": [1, 1], "obstacles": [], "starts": {"c": [0.5, 0.5, 0]}})
+    fuzzy = FuzzySystem((0, 2.5, 5), (-1, 0, 1), 0.01)
+    request = Request(
+        np.array([[[1, 2, 3, 1, 2, 3]]]), np.array([7]), maze, None, Robot(), fuzzy, 10, request_id="r1"
+    )
+    assert encode_request(request) == expected
+    assert f"{len(expected)} bytes" in doc

@@ -110,3 +110,25 @@ def test_run_files_refuse_non_standard_json(tmp_path):
     run.append_quarantine("w1", "lied", 3)
     assert run.quarantined() == {"w1": "lied"}
     json.loads((tmp_path / "run" / "quarantine.jsonl").read_text(), parse_constant=pytest.fail)
+
+
+def test_credit_a_run_did_not_ask_for_is_implausible(results):
+    no_credit = dataclasses.replace(SPEC, credit=False)
+    r = results[0]
+    assert plausibility_error(r, SPEC, 20) is None
+    assert plausibility_error(r, no_credit, 20) == "per-rule credit the run did not ask for"
+    bare = dataclasses.replace(
+        r, progress=np.zeros(0), blame=np.zeros(0), uncovered=np.zeros((0, 5), np.int64)
+    )
+    assert plausibility_error(bare, no_credit, 20) is None
+    assert plausibility_error(bare, SPEC, 20) == "progress must be 20 finite numbers"
+
+
+def test_the_checks_known_before_the_results_are_the_random_share_and_a_lone_candidate(results):
+    table, _ = table_of("a", "b")
+    verifier = Verifier(SPEC, table, share=0.1)
+    seeds = np.arange(40) + 7
+    known = verifier.known_before(40, seeds)
+    assert len(known) == 4 and known <= verification_sample(results, seeds, SPEC, 0.1, set())
+    assert verifier.known_before(1, seeds[:1]) == {0}
+    assert Verifier(SPEC, table, share=0.0).known_before(40, seeds) == set()
