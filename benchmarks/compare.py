@@ -85,23 +85,45 @@ def parse_engine(out: str) -> Figures:
 
 
 def parse_distributed(out: str) -> Figures:
+    """Lines prefixed [router] (from --via router) are that layout's; unprefixed ones the peer's."""
     figures: Figures = {}
-    for m in re.finditer(r"^\s*(dflt|\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s*$", out, re.M):
-        batch = "default batch" if m[1] == "dflt" else f"batch {m[1]}"
-        if m[1] == "dflt":
-            figures[f"{batch} zenoh ms/gen"] = (number(m[2]), LOWER)
-            figures[f"{batch} multiprocessing ms/gen"] = (number(m[3]), LOWER)
-        figures[f"{batch} zenoh/multiprocessing"] = (number(m[4]), LOWER)
-    m = re.search(
-        r"^one-candidate query round trip: median ([\d.]+) ms, p99 ([\d.]+) ms "
-        r"\(the trial itself: ([\d.]+) ms\)",
-        out,
-        re.M,
-    )
-    if m:
-        figures["one-candidate round trip median ms"] = (number(m[1]), LOWER)
-        figures["one-candidate round trip p99 ms"] = (number(m[2]), LOWER)
-        figures["one-candidate trial itself ms"] = (number(m[3]), LOWER)
+    row = r"^(?:\[(\w+)\] )?\s*(dflt|\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s*$"
+    for m in re.finditer(row, out, re.M):
+        tag = f"[{m[1]}] " if m[1] else ""
+        batch = tag + ("default batch" if m[2] == "dflt" else f"batch {m[2]}")
+        if m[2] == "dflt":
+            figures[f"{batch} zenoh ms/gen"] = (number(m[3]), LOWER)
+            figures[f"{batch} multiprocessing ms/gen"] = (number(m[4]), LOWER)
+        figures[f"{batch} zenoh/multiprocessing"] = (number(m[5]), LOWER)
+    lines = [
+        (
+            r"one-candidate query round trip: median ([\d.]+) ms, p99 ([\d.]+) ms "
+            r"\(the trial itself: ([\d.]+) ms",
+            (
+                "one-candidate round trip median ms",
+                "one-candidate round trip p99 ms",
+                "one-candidate trial itself ms",
+            ),
+        ),
+        (
+            r"one query to one worker, no dispatcher, no check: median ([\d.]+) ms, p99 ([\d.]+) ms",
+            ("one query, no dispatcher, median ms", "one query, no dispatcher, p99 ms"),
+        ),
+        (
+            r"raw zenoh get, a queryable that only answers: median ([\d.]+) ms, p99 ([\d.]+) ms",
+            ("raw zenoh get median ms", "raw zenoh get p99 ms"),
+        ),
+        (
+            r"Mich1 corridor, \d+ generations: in-process ([\d.]+) ms/gen; zenoh 1 worker ([\d.]+) ms/gen "
+            r"\(\+[\d.]+\); 2 workers ([\d.]+) ms/gen",
+            ("Mich1 in-process ms/gen", "Mich1 zenoh 1 worker ms/gen", "Mich1 zenoh 2 workers ms/gen"),
+        ),
+    ]
+    for pattern, names in lines:
+        for m in re.finditer(r"^(?:\[(\w+)\] )?" + pattern, out, re.M):
+            tag = f"[{m[1]}] " if m[1] else ""
+            for name, value in zip(names, m.groups()[1:]):
+                figures[tag + name] = (number(value), LOWER)
     return figures
 
 
@@ -168,7 +190,11 @@ class Bench:
 BENCHES = {
     "trials": Bench(parse_trials, "--repeats 3", "--repeats 1"),
     "engine": Bench(parse_engine, "--repeats 3", "--generations 2 --repeats 1"),
-    "distributed": Bench(parse_distributed, "--generations 2 --repeats 2", "--generations 1 --repeats 1"),
+    "distributed": Bench(
+        parse_distributed,
+        "--generations 2 --repeats 2 --queries 300 --mich1-generations 30 --via peer,router",
+        "--generations 1 --repeats 1 --queries 20 --mich1-generations 3",
+    ),
     "robot": Bench(
         parse_robot, "--seconds 2 --trials 3 --ros bridge,dds", "--seconds 0.5 --trials 1 --ros bridge"
     ),
