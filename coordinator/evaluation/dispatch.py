@@ -41,7 +41,14 @@ import numpy as np
 import zenoh
 
 from coordinator.evaluation.evaluate import InProcessEvaluator, Interrupted, TrialSpec
-from coordinator.evaluation.verify import IN_PROCESS, PROBATION, VERIFY_SHARE, Verifier, plausibility_error
+from coordinator.evaluation.verify import (
+    IN_PROCESS,
+    PROBATION,
+    VERIFY_SHARE,
+    Verifier,
+    kept_indices,
+    plausibility_error,
+)
 from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
 from shared import zenoh_config
 from shared.protocol import (
@@ -75,11 +82,13 @@ def _short(message: str, limit: int = 200) -> str:
 @dataclass(eq=False)
 class _Task:
     """One evaluation of candidate ``index``; a check of another worker's result (``avoid``: that
-    worker) runs only on a simulated worker, so that it can match exactly."""
+    worker) runs only on a simulated worker, so that it can match exactly; ``here``: only in
+    this process."""
 
     index: int
     avoid: frozenset[str] = frozenset()
     trajectory: bool = False
+    here: bool = False
     failures: list[tuple[str, str, int]] = field(default_factory=list)
     """(worker, error, query id) of each failed try."""
     result: TrialResult | None = None
@@ -87,7 +96,7 @@ class _Task:
     query: int | None = None
 
     def may_run_on(self, wid: str, kind: str) -> bool:
-        if self.avoid and (wid in self.avoid or kind != "sim"):
+        if self.here or (self.avoid and (wid in self.avoid or kind != "sim")):
             return False
         return all(w != wid for w, _, _ in self.failures)
 
@@ -237,12 +246,17 @@ class ZenohEvaluator:
         is the generation's best) are sent as soon as their candidate is, and run beside them.
         """
         tasks = [_Task(i) for i in range(len(rule_sets))]
-        early = self._run(tasks, rule_sets, seeds, self.verifier.known_before(len(tasks), seeds))
+        early = self._run(
+            tasks, rule_sets, seeds, self.verifier.known_before(len(tasks), seeds), speculate=True
+        )
         results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
         by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
         checked: set[int] = set()
         while todo := self.verifier.to_check(results, by, seeds, checked):
-            ready = {t.index: t for t in early if t.by != by[t.index]}  # by another than the original
+            ready = {}  # checks by another worker than the original's, those with trajectories first
+            for t in sorted(early, key=lambda t: len(t.result.trajectory)):
+                if t.by != by[t.index]:
+                    ready[t.index] = t
             early = []
             checks = [ready.get(i) or _Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
             self._run([c for c in checks if c.result is None], rule_sets, seeds)
@@ -270,12 +284,19 @@ class ZenohEvaluator:
         return self._here.evaluate(rule_sets[[index]], seeds[[index]])[0]
 
     def _run(
-        self, tasks: list[_Task], rule_sets: np.ndarray, seeds: np.ndarray, early: set[int] = frozenset()
+        self,
+        tasks: list[_Task],
+        rule_sets: np.ndarray,
+        seeds: np.ndarray,
+        early: set[int] = frozenset(),
+        speculate: bool = False,
     ) -> list[_Task]:
         """Give every task a result: from the workers, or (where none may take it) from this process.
 
         early: indices of tasks to check at once: each, once on a simulated worker, gets a check
-        (after the other tasks, on another worker, or here while the workers work). Returns those
+        (after the other tasks, on another worker, or here while the workers work). speculate:
+        once every task is sent, a worker slot that would idle checks the results the run would
+        keep if no better came (the best so far, the best adequate so far). Returns those
         checks, finished.
         """
         pending: deque[_Task] = deque(tasks)
@@ -305,6 +326,16 @@ class ZenohEvaluator:
                     pending.extend(new)
                     left += len(new)
                     continue  # send them (or run them here) now, not after the next event
+                if (
+                    speculate
+                    and not pending
+                    and self._idle(trusted)
+                    and (guess := self._kept_so_far(tasks, twins))
+                ):
+                    twins.append(guess)
+                    pending.append(guess)
+                    left += 1
+                    continue
                 if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
@@ -324,13 +355,33 @@ class ZenohEvaluator:
                 self._release(self._queries.pop(qid))
         return twins
 
+    def _idle(self, trusted: list[str]) -> bool:
+        """Whether a trusted simulated worker has a free slot (``max_inflight``)."""
+        return any(
+            self.table.kinds[w] == "sim" and len(self.table.alive[w].inflight) < self.max_inflight
+            for w in trusted
+        )
+
+    def _kept_so_far(self, tasks: list[_Task], twins: list[_Task]) -> _Task | None:
+        """A check (with trajectory) of a result the run would keep were the finished results all
+        (the best, the best adequate), if a simulated worker gave it and it has no such check yet."""
+        done = [t for t in tasks if t.result is not None and self.table.kinds.get(t.by) == "sim"]
+        if not done:
+            return None
+        checked = {c.index for c in twins if c.trajectory}
+        for k in sorted(kept_indices([t.result for t in done], self.spec)):
+            if done[k].index not in checked:
+                return _Task(done[k].index, avoid=frozenset({done[k].by}), trajectory=True)
+        return None
+
     def _twin(self, task: _Task, lone: bool) -> _Task | None:
         """The check of ``task`` once it is in flight on a simulated worker (None before, or on a
-        robot); with its trajectory if the candidate is ``lone`` (so kept)."""
+        robot). A ``lone`` candidate's (so kept, with its trajectory) runs in this process, which
+        has nothing else to do meanwhile; another's on another worker."""
         wid = next((q.worker for q in self._queries.values() if task in q.tasks), None)
         if wid is None or self.table.kinds.get(wid) != "sim":
             return None
-        return _Task(task.index, avoid=frozenset({wid}), trajectory=lone)
+        return _Task(task.index, avoid=frozenset({wid}), trajectory=lone, here=lone)
 
     def _release(self, q: _Query) -> None:
         worker = self.table.alive.get(q.worker)
@@ -429,7 +480,8 @@ class ZenohEvaluator:
         orphans = [
             t
             for t in pending
-            if (t.avoid or t.failures) and not any(t.may_run_on(w, self.table.kinds[w]) for w in trusted)
+            if (t.here or t.avoid or t.failures)
+            and not any(t.may_run_on(w, self.table.kinds[w]) for w in trusted)
         ]
         for t in orphans:
             pending.remove(t)
