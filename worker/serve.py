@@ -224,10 +224,7 @@ class Worker:
             if reply.ok is not None:
                 other = WorkerInfo.from_alive_key(ns, str(reply.ok.key_expr))
                 raise ValueError(f"worker id {wid!r} is already in use in namespace {ns!r} (on {other.host})")
-        # _arrive only queues or refuses: it runs on zenoh's own thread, with no hand-off to a Python one
-        evaluations = self.session.declare_queryable(
-            eval_key(ns, wid), zenoh.handlers.Callback(self._arrive, indirect=False)
-        )
+        evaluations = self.session.declare_queryable(eval_key(ns, wid), self._arrive)
         status = self.session.declare_queryable(info_key(ns, wid), self._reply_info)
         token = self.session.liveliness().declare_token(alive_key(ns, self.info))
         if ready is not None:

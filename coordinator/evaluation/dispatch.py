@@ -565,8 +565,7 @@ class ZenohEvaluator:
         reply, done = self._on_reply(qid)
         self.session.get(
             eval_key(self.namespace, wid),
-            # on zenoh's own thread, not a new Python thread per query: the callbacks only queue events
-            zenoh.handlers.Callback(reply, done, indirect=False),
+            zenoh.handlers.Callback(reply, done),
             payload=payload,
             timeout=timeout,
             target=zenoh.QueryTarget.ALL,  # every session answering as wid replies: a doubled id shows

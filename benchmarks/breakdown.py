@@ -1,6 +1,6 @@
 """Where the time goes: the parts of one robot-step, and the phases of one candidate's round trip.
 
-Usage: python benchmarks/profile.py [--part step,round-trip] [--workers N]
+Usage: python benchmarks/breakdown.py [--part step,round-trip] [--workers N]
 step: the kernel's pieces (shared/kernel.py) timed alone, in ns per robot-step, over the
 poses and readings of the trials.py workload (warehouse, 'open', 40 random 50-rule sets),
 beside the whole trial loop: sensing (5 rays, with and without skipping the boxes
