@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import msgpack
 import numpy as np
@@ -75,8 +75,14 @@ def info_key(namespace: str, worker_id: str) -> str:
 
 
 def alive_key(namespace: str, info: WorkerInfo) -> str:
-    """The worker's liveliness token: its attributes are key chunks, the arena (if any) the 6th."""
-    key = f"{namespace}/alive/worker/{info.worker_id}/{info.kind}/{info.capacity}/{info.protocol}/{info.host}"
+    """The worker's liveliness token: its attributes as key chunks, its session id the 6th, the
+    arena (if any) the 7th. ValueError if ``info`` names no session (:meth:`Worker.serve` sets it)."""
+    if not info.session:
+        raise ValueError(f"worker {info.worker_id} has no session id to announce")
+    key = (
+        f"{namespace}/alive/worker/{info.worker_id}/{info.kind}/{info.capacity}/{info.protocol}/{info.host}"
+        f"/{check_name('session id', info.session)}"
+    )
     return f"{key}/{check_name('arena', info.arena)}" if info.arena else key
 
 
@@ -93,7 +99,9 @@ def run_key(namespace: str, run_id: str, what: str = "generation") -> str:
 @dataclass(frozen=True)
 class WorkerInfo:
     """What a worker announces. kind: sim | robot; capacity: candidates per request; arena: the
-    maze (and start) it stands in, as :func:`arena_of` gives it ("": any maze, as a sim worker)."""
+    maze (and start) it stands in, as :func:`arena_of` gives it ("": any maze, as a sim worker);
+    session: the zenoh session id (``str(session.info.zid())``) that declared the token and answers
+    as this worker ("" until :meth:`worker.serve.Worker.serve` fills it in, or another version's token)."""
 
     worker_id: str
     kind: str
@@ -101,19 +109,30 @@ class WorkerInfo:
     protocol: int
     host: str
     arena: str = ""
+    session: str = field(default="", kw_only=True)
 
     @classmethod
     def from_alive_key(cls, namespace: str, key: str) -> WorkerInfo:
-        """Parse a liveliness key of 5 chunks (no arena) or 6 (the 6th: the arena)."""
+        """Parse a liveliness key: ID/KIND/CAPACITY/PROTOCOL/HOST/SESSION[/ARENA] (docs/protocol.md §1).
+
+        A token of another protocol version gives its first five chunks only (its layout is that
+        version's), so that a coordinator can say which version it speaks.
+        """
         prefix = f"{namespace}/alive/worker/"
         parts = key[len(prefix) :].split("/") if key.startswith(prefix) else []
-        if len(parts) not in (5, 6) or not all(parts):
+        if len(parts) < 5 or not all(parts):
             raise ProtocolError(f"not a worker liveliness key: {key}")
-        worker_id, kind, capacity, protocol, host, *arena = parts
+        worker_id, kind, capacity, protocol, host, *rest = parts
         try:
-            return cls(worker_id, kind, int(capacity), int(protocol), host, *arena)
+            capacity_, protocol_ = int(capacity), int(protocol)
         except ValueError:
             raise ProtocolError(f"bad capacity or protocol in worker liveliness key: {key}") from None
+        if protocol_ != PROTOCOL_VERSION:
+            return cls(worker_id, kind, capacity_, protocol_, host)
+        if len(rest) not in (1, 2):
+            raise ProtocolError(f"not a worker liveliness key: {key}")
+        session, *arena = rest
+        return cls(worker_id, kind, capacity_, protocol_, host, *arena, session=session)
 
 
 # -- arenas -----------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ driving the coordinator's ZenohEvaluator.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import re
 import threading
 import time
@@ -125,25 +126,31 @@ def test_describe_arena():
 # -- the liveliness key -----------------------------------------------------------------------
 
 
-def test_the_arena_is_the_optional_6th_chunk_of_the_liveliness_key():
-    robot = WorkerInfo("r1", "robot", 1, PROTOCOL_VERSION, "pi4", arena_of(WAREHOUSE, "closed"))
+def test_the_session_id_is_the_6th_chunk_of_the_liveliness_key_and_the_arena_the_optional_7th():
+    robot = WorkerInfo(
+        "r1", "robot", 1, PROTOCOL_VERSION, "pi4", arena_of(WAREHOUSE, "closed"), session="a1f3"
+    )
     key = alive_key("a/b", robot)
-    assert key == f"a/b/alive/worker/r1/robot/1/{PROTOCOL_VERSION}/pi4/warehouse.45b14e24.closed"
+    assert key == f"a/b/alive/worker/r1/robot/1/{PROTOCOL_VERSION}/pi4/a1f3/warehouse.45b14e24.closed"
     assert WorkerInfo.from_alive_key("a/b", key) == robot
-    sim = WorkerInfo("w1", "sim", 16, PROTOCOL_VERSION, "node3")
-    assert alive_key("ns", sim) == f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/node3"  # still 5 chunks
+    sim = WorkerInfo("w1", "sim", 16, PROTOCOL_VERSION, "node3", session="a1f3")
+    assert alive_key("ns", sim) == f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/node3/a1f3"  # no arena
     assert WorkerInfo.from_alive_key("ns", alive_key("ns", sim)) == sim
-    old = WorkerInfo.from_alive_key("animat", "animat/alive/worker/node3-4711/sim/16/2/node3")
-    assert old == WorkerInfo("node3-4711", "sim", 16, 2, "node3", "") and old.arena == ""
+    old = WorkerInfo.from_alive_key("animat", "animat/alive/worker/node3-4711/sim/16/2/node3/any.thing")
+    assert old == WorkerInfo("node3-4711", "sim", 16, 2, "node3")  # another version: its first 5 chunks
     for bad in (
         "ns/alive/worker/w/sim/16/2",
-        "ns/alive/worker/w/sim/16/2/h/a/extra",
+        f"ns/alive/worker/w/sim/16/{PROTOCOL_VERSION}/h",  # no session id
+        f"ns/alive/worker/w/sim/16/{PROTOCOL_VERSION}/h/a1f3/arena/extra",
+        f"ns/alive/worker/w/sim/16/{PROTOCOL_VERSION}//a1f3",
         "ns/alive/worker/w/sim/x/2/h/a",
     ):
         with pytest.raises(ProtocolError):
             WorkerInfo.from_alive_key("ns", bad)
     with pytest.raises(ValueError, match="arena 'a b' may hold only"):
-        alive_key("ns", WorkerInfo("r1", "robot", 1, PROTOCOL_VERSION, "h", "a b"))
+        alive_key("ns", WorkerInfo("r1", "robot", 1, PROTOCOL_VERSION, "h", "a b", session="a1f3"))
+    with pytest.raises(ValueError, match="worker r1 has no session id to announce"):
+        alive_key("ns", WorkerInfo("r1", "robot", 1, PROTOCOL_VERSION, "h"))
 
 
 def test_the_worker_table_keeps_workers_of_other_arenas_apart():
@@ -153,7 +160,7 @@ def test_the_worker_table_keeps_workers_of_other_arenas_apart():
     )
 
     def token(wid: str, arena: str, kind: str = "robot") -> str:
-        return alive_key("ns", WorkerInfo(wid, kind, 1, PROTOCOL_VERSION, "h", arena))
+        return alive_key("ns", WorkerInfo(wid, kind, 1, PROTOCOL_VERSION, "h", arena, session="a1f3"))
 
     for key in (
         token("r1", arena_of(CORRIDOR)),
@@ -199,10 +206,10 @@ class FakeWorker:
     every request and answers with the simulator's results, as the protocol encodes them."""
 
     def __init__(self, router: str, namespace: str, info: WorkerInfo) -> None:
-        self.info = info
         self.received: list[tuple[str, str | None, int]] = []
         self._lock = threading.Lock()
         self.session = zenoh.open(zenoh_config.build_config(connect=[router]))
+        self.info = info = dataclasses.replace(info, session=str(self.session.info.zid()))
         self._queryable = self.session.declare_queryable(eval_key(namespace, info.worker_id), self._on_query)
         self._token = self.session.liveliness().declare_token(alive_key(namespace, info))
 

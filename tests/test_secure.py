@@ -102,7 +102,9 @@ def test_a_worker_certificate_holds_only_its_own_id_and_a_monitor_only_reads(sec
             with open_as(secure_router, certs / "workers" / "w2") as impostor:
                 asked = []
                 queryable = impostor.declare_queryable(eval_key(namespace, "w1"), lambda q: asked.append(q))
-                fake = f"{namespace}/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere"
+                fake = (
+                    f"{namespace}/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere/{impostor.info.zid()}"
+                )
                 token = impostor.liveliness().declare_token(fake)
                 time.sleep(1)
                 assert tokens(coordinator, namespace) == [real]  # w2's announcement as w1 never arrives

@@ -96,7 +96,9 @@ def test_silent_worker_is_dropped_after_its_first_timeout(
 
 def test_bogus_tokens_do_not_abort_a_run(tmp_path, router, namespace, workers, session):
     tokens = [
-        session.liveliness().declare_token(f"{namespace}/alive/worker/bogus{i}/sim/16/{PROTOCOL_VERSION}/x")
+        session.liveliness().declare_token(
+            f"{namespace}/alive/worker/bogus{i}/sim/16/{PROTOCOL_VERSION}/x/{session.info.zid()}"
+        )
         for i in range(3)
     ]
     workers(1)
@@ -118,7 +120,7 @@ def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves(
     (proc,) = workers(1)
     worker_id = proc.args[proc.args.index("--id") + 1]
     impostor = session.liveliness().declare_token(
-        f"{namespace}/alive/worker/{worker_id}/sim/16/{PROTOCOL_VERSION}/elsewhere"
+        f"{namespace}/alive/worker/{worker_id}/sim/16/{PROTOCOL_VERSION}/elsewhere/{session.info.zid()}"
     )
     coordinator = spawn(
         "evolve", *PITT1, "--connect", router, "--namespace", namespace, "--json", "--out", tmp_path / "zenoh"

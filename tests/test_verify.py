@@ -32,8 +32,8 @@ def table_of(*worker_ids: str) -> tuple[WorkerTable, list[str]]:
     table = WorkerTable("ns", said.append, said.append)
     for wid in worker_ids:
         table.announce(
-            f"ns/alive/worker/{wid}/sim/16/{PROTOCOL_VERSION}/h",
-            WorkerInfo(wid, "sim", 16, PROTOCOL_VERSION, "h"),
+            f"ns/alive/worker/{wid}/sim/16/{PROTOCOL_VERSION}/h/z{wid}",
+            WorkerInfo(wid, "sim", 16, PROTOCOL_VERSION, "h", session=f"z{wid}"),
         )
     return table, said
 
@@ -95,7 +95,7 @@ def test_implausible_results_are_named(results):
 def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves():
     pool, said = table_of("w1")
     assert pool.trusted() == ["w1"]
-    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere"
+    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere/zother"
     pool.on_token(other, True)
     assert pool.trusted() == [] and "worker id w1 is announced twice" in said[-1]
     pool.on_token(other, False)

@@ -20,6 +20,7 @@ queryables.
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 import time
@@ -218,8 +219,13 @@ class Worker:
             query.reply(query.key_expr, reply)
 
     def serve(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
-        """Serve until ``stop``; a ``ValueError`` at once if a live worker already has this id."""
+        """Serve until ``stop``; a ``ValueError`` at once if a live worker already has this id.
+
+        The token names this session (its id is what the coordinator sees as the replier), so that
+        only this session's replies count as this worker's (docs/protocol.md §1, §7).
+        """
         ns, wid = self.namespace, self.info.worker_id
+        self.info = dataclasses.replace(self.info, session=str(self.session.info.zid()))
         for reply in self.session.liveliness().get(alive_pattern(ns, wid), timeout=2):
             if reply.ok is not None:
                 other = WorkerInfo.from_alive_key(ns, str(reply.ok.key_expr))
