@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
-from coordinator.evaluation.evaluate import TrialSpec
+from coordinator.evaluation.evaluate import InProcessEvaluator, TrialSpec
 from coordinator.evaluation.launch import stop_processes
 from coordinator.evaluation.publish import RunPublisher
 from shared.fuzzy import FuzzySystem
@@ -28,15 +28,22 @@ def rogues(router, namespace):
     """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour)``."""
     started: list[subprocess.Popen] = []
 
-    def start(worker_id: str, behaviour: str) -> subprocess.Popen:
+    def start(worker_id: str | None, behaviour: str) -> subprocess.Popen:
+        """A rogue worker ``worker_id``; None: a wildcard queryable announcing nothing, whose
+        session id is then the process's ``zid``."""
         command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
+        command += ["--wildcard"] if worker_id is None else ["--id", worker_id]
         started.append(
             subprocess.Popen(
-                [sys.executable, *command, "--id", worker_id, "--behaviour", behaviour],
-                stdout=subprocess.DEVNULL,
+                [sys.executable, *command, "--behaviour", behaviour],
+                stdout=subprocess.DEVNULL if worker_id else subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
+                text=True,
             )
         )
+        if worker_id is None:
+            started[-1].zid = started[-1].stdout.readline().strip()
+            assert started[-1].zid, "the wildcard rogue did not start"
         return started[-1]
 
     yield start
@@ -136,6 +143,47 @@ def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves(
     assert f"worker id {worker_id} is announced once again" in " ".join(err.splitlines())
     run(tmp_path, "local", "--in-process")
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+
+
+def test_a_queryable_answering_on_every_workers_key_is_ignored_and_named(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    workers(2)
+    impostors = [rogues(None, "honest"), rogues(None, "lie")]  # on NS/worker/*/eval, no token
+    wait_for_workers(session, namespace, 2)
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)  # no --wait-workers
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    said = " ".join(proc.stderr.split())
+    for impostor in impostors:
+        assert said.count(f"from session {impostor.zid}, which did not announce it") == 1, said
+    assert "quarantined" not in said and "two sessions" not in said and "trusting neither" not in said
+
+
+def test_the_evaluator_takes_only_the_announcing_sessions_replies(namespace, workers, session, rogues):
+    workers(2)
+    impostors = [rogues(None, "honest"), rogues(None, "lie")]
+    wait_for_workers(session, namespace, 2)
+    warned: list[str] = []
+    maze = Maze.builtin("corridor")
+    spec = TrialSpec(maze, None, Robot(), FuzzySystem(), 200)
+    evaluator = ZenohEvaluator(session, spec, namespace, say=lambda m: None, warn=warned.append)
+    here = InProcessEvaluator(spec)
+    try:
+        for generation in range(3):
+            rule_sets = random_rule_set(np.random.default_rng(generation), 20, size=(12,))
+            seeds = np.arange(12) + 100 * generation
+            got = [(r.fitness, r.distance, r.steps) for r in evaluator.evaluate(rule_sets, seeds)]
+            assert got == [(r.fitness, r.distance, r.steps) for r in here.evaluate(rule_sets, seeds)]
+            assert set(evaluator.served_by) <= set(evaluator.workers) | {"in-process"}
+        assert len(evaluator.table.trusted()) == 2 and not evaluator.table.quarantined
+    finally:
+        evaluator.close()
+    named = [w for w in warned if "which did not announce it" in w]
+    assert sorted(w.split("from session ")[1].split(",")[0] for w in named) == sorted(
+        i.zid for i in impostors
+    )
+    assert len(named) == len(warned), warned
 
 
 def test_a_candidate_fails_the_run_only_if_invalid_in_this_process_too(namespace, workers, session):

@@ -102,6 +102,22 @@ def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves():
     assert pool.trusted() == ["w1"] and "announced once again" in said[-1]
 
 
+def test_only_the_announcing_session_answers_for_a_worker():
+    pool, said = table_of("w1", "w2")
+    assert pool.replied_by("w1", "zw1") and pool.replied_by("w2", "zw2")
+    assert not pool.replied_by("w1", "zw2")  # w2's session is not w1's
+    assert not pool.replied_by("w1", "zimpostor") and not pool.replied_by("w2", "zimpostor")
+    assert not pool.replied_by("w1", None)
+    assert not pool.replied_by("w1", "zrouter", quiet=True)  # zenoh's own Timeout, from a router
+    assert said == [
+        "ignoring a reply to worker w1 from session zw2, which did not announce it",
+        "ignoring a reply to worker w1 from session zimpostor, which did not announce it",
+        "ignoring a reply to worker w1 naming no session",
+    ]  # each session named once
+    assert pool.trusted() == ["w1", "w2"] and not pool.faults and not pool.quarantined
+    assert not pool.replied_by("gone", "zw1")
+
+
 def test_run_files_refuse_non_standard_json(tmp_path):
     run = RunDirectory(tmp_path / "run")
     run.create({"x": 1})

@@ -7,7 +7,10 @@ its own key: work is cut into batches no larger than a worker's capacity, and
 each worker has at most ``max_inflight`` queries outstanding (so it always has
 the next batch queued). A query that errs, times out, ends without an ok reply,
 or whose worker leaves, sends its candidates back to the queue, preferably for
-another worker; late and duplicate replies are ignored. A robot worker standing in
+another worker; late and duplicate replies are ignored, and so is a reply from any
+session but the one whose token announced the worker (a queryable that answers on
+other workers' keys, a wildcard, is named once and never held against the worker
+it shadows: ``WorkerTable.replied_by``). A robot worker standing in
 another maze than the run's (its arena, docs/protocol.md §1) is no worker of the
 run: it is never sent a trial, and a run with no other worker waits, saying where
 the robots stand (never evaluating in this process instead).
@@ -99,7 +102,7 @@ class _Query:
     tasks: list[_Task]
     timeout: float
     answered: bool = False
-    replier: str | None = None
+    sent: float = field(default_factory=time.monotonic)
 
 
 class ZenohEvaluator:
@@ -346,15 +349,19 @@ class ZenohEvaluator:
             del self._queries[qid]
             if not q.answered:
                 self._release(q)
-                self._fault(q, NO_REPLY, "a query ended without a reply", requeue)
+                if time.monotonic() - q.sent >= 0.95 * q.timeout:  # zenoh's Timeout ended it
+                    self._timed_out(q, requeue)
+                else:
+                    self._fault(q, NO_REPLY, "a query ended without a reply", requeue)
             return 0
         payload, replier = data
+        # zenoh's own Timeout comes from this session (replier None) or a router: the end decides
+        zenohs = kind == "err" and payload == b"Timeout"
+        if not self.table.replied_by(q.worker, replier, quiet=zenohs):
+            return 0  # not from the session that announced the worker: not the worker's reply
         if q.answered:
-            if replier is not None and q.replier is not None and replier != q.replier:
-                self.table.duplicate(q.worker)
-                return -self._undo(q, pending)
-            return 0  # a second reply from the same session: ignored
-        q.answered, q.replier = True, replier
+            return 0  # a second reply from the worker's session: ignored
+        q.answered = True
         self._release(q)
         if kind == "err":
             message, retry = decode_error(payload)
@@ -362,10 +369,8 @@ class ZenohEvaluator:
             if retry:  # not the candidates' fault: the worker is busy or leaving
                 self.table.rest(q.worker)
                 requeue(q, None)
-            elif payload == b"Timeout":  # zenoh's own error: no reply by the query's timeout
-                self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
-                self._charged.add(q.qid)
-                requeue(q, f"no reply within {q.timeout:g} s")
+            elif zenohs:  # the worker's own zenoh: no reply by the query's timeout
+                self._timed_out(q, requeue)
             else:
                 requeue(q, message)
             return 0
@@ -390,6 +395,12 @@ class ZenohEvaluator:
                 finished += 1
         return finished
 
+    def _timed_out(self, q: _Query, requeue) -> None:
+        """``q`` got no reply by its timeout: its worker is quarantined."""
+        self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+        self._charged.add(q.qid)
+        requeue(q, f"no reply within {q.timeout:g} s")
+
     def _fault(self, q: _Query, kind: str, message: str, requeue) -> None:
         """Charge ``q``'s worker a fault now (not again when others evaluate its candidates)."""
         self._charged.add(q.qid)
@@ -402,16 +413,6 @@ class ZenohEvaluator:
         if out.seed != seeds[t.index]:
             return f"seed {out.seed} for {seeds[t.index]}"
         return plausibility_error(out, self.spec, rule_sets.shape[1])
-
-    def _undo(self, q: _Query, pending: deque[_Task]) -> int:
-        """Take back the results query ``q`` gave (its worker's id turned out doubled)."""
-        undone = 0
-        for t in q.tasks:
-            if t.query == q.qid and t.result is not None:
-                t.result = t.by = t.query = None
-                pending.appendleft(t)
-                undone += 1
-        return undone
 
     def _finish(self, t: _Task, result: TrialResult, by: str, qid: int | None) -> None:
         """``t``'s result; the workers that erred on it are charged a fault (once per query)."""
@@ -517,7 +518,7 @@ class ZenohEvaluator:
             zenoh.handlers.Callback(reply, done, indirect=False),
             payload=payload,
             timeout=timeout,
-            target=zenoh.QueryTarget.ALL,  # every session answering as wid replies: a doubled id shows
+            target=zenoh.QueryTarget.ALL,  # the worker's own session too, whoever else answers on its key
             consolidation=zenoh.ConsolidationMode.NONE,
         )
 

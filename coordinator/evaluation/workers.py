@@ -8,9 +8,12 @@ table keeps it in ``elsewhere`` so that a run waiting for workers can say where
 its robots stand.
 
 It gets work only while it is *trusted*: announced under one key only (an id
-announced twice, or answering one query from two sessions, is trusted under
-neither announcement until one leaves), not quarantined, and not resting after
-a retryable ("busy", "shutting down") reply.
+announced twice is trusted under neither announcement until one leaves), not
+quarantined, and not resting after a retryable ("busy", "shutting down") reply.
+A worker's key answers only for that worker: a reply counts only if it comes
+from the session its token names (:meth:`WorkerTable.replied_by`); any other
+session answering on its key (a wildcard queryable, say) is ignored, named once,
+and never held against the worker.
 
 Faults (docs/protocol.md §7): a reply that is malformed, has the wrong count or
 implausible values; an error on candidates that another worker (or this
@@ -45,7 +48,6 @@ class Worker:
     worker_id: str
     keys: dict[str, WorkerInfo]
     inflight: set[int] = field(default_factory=set)
-    duplicated: bool = False
     rest_until: float = 0.0
     rests: int = 0
 
@@ -90,6 +92,7 @@ class WorkerTable:
         self.confirmed: dict[str, int] = {}
         self.kinds: dict[str, str] = {}
         self._ignored: set[str] = set()
+        self._impostors: set[str | None] = set()
 
     def on_token(self, key: str, alive: bool) -> Worker | None:
         """A liveliness sample (PUT: ``alive``); returns the worker if it just left with queries out.
@@ -136,9 +139,9 @@ class WorkerTable:
             self.say(notice)
 
     def believed(self, wid: str) -> bool:
-        """Whether ``wid`` is alive, announced once, answers from one session and is not quarantined."""
+        """Whether ``wid`` is alive, announced once and not quarantined."""
         w = self.alive.get(wid)
-        return w is not None and wid not in self.quarantined and len(w.keys) == 1 and not w.duplicated
+        return w is not None and wid not in self.quarantined and len(w.keys) == 1
 
     def trusted(self) -> list[str]:
         """Ids of the workers that may get work now (believed, not resting), sorted."""
@@ -171,19 +174,28 @@ class WorkerTable:
         self.faults[wid] = [f for f in self.faults.get(wid, []) if f[0] != NO_REPLY]
         if worker.keys:
             if len(worker.keys) == 1:
-                worker.duplicated = False
                 self.confirmed[wid] = 0
                 self.warn(f"worker id {wid} is announced once again: trusting {next(iter(worker.keys))}")
             return None
         del self.alive[wid]
         return worker
 
-    def duplicate(self, wid: str) -> None:
-        """Two sessions answered one query to ``wid``: trust neither until its token goes."""
+    def replied_by(self, wid: str, session: str | None, quiet: bool = False) -> bool:
+        """Whether a reply to a query to ``wid`` from ``session`` (zenoh's replier id; None: none)
+        is the worker's: it comes from the session its token names. Each other session is named
+        once (``quiet``: not, for zenoh's own errors, which a router or this session makes)."""
         worker = self.alive.get(wid)
-        if worker is not None and not worker.duplicated:
-            worker.duplicated = True
-            self.warn(f"two sessions answer as worker {wid}: trusting neither until one leaves")
+        if (
+            worker is not None
+            and session is not None
+            and session in {i.session for i in worker.keys.values()}
+        ):
+            return True
+        if not quiet and session not in self._impostors:
+            self._impostors.add(session)
+            who = f"from session {session}, which did not announce it" if session else "naming no session"
+            self.warn(f"ignoring a reply to worker {wid} {who}")
+        return False
 
     def rest(self, wid: str) -> None:
         """A retryable reply: no work for a while (0.5 s, doubling with each in a row, at most 5 s)."""
