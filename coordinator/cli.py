@@ -577,7 +577,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"most candidates in one request (default {DEFAULT_CAPACITY}); a worker runs its trials one "
         "at a time on one core, so start one worker per core",
     )
-    p.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--exit-with-parent", type=int, metavar="PID", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="no lines on waiting, joining and leaving")
     p.add_argument(
         "--max-request-bytes",

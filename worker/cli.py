@@ -18,9 +18,13 @@ from worker.sim.backend import SimulatedBackend
 
 
 def run_worker(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    if args.exit_with_parent is not None:  # a local worker of `animat evolve`, whose pid this is
+        if os.getppid() != args.exit_with_parent:
+            return 0  # the coordinator is gone already
+        threading.Thread(target=_stop_when_orphaned, args=(args.exit_with_parent, stop), daemon=True).start()
     host = check_name("host", socket.gethostname().split(".")[0] or "host")
     worker_id = check_name("worker id", args.id or f"{host}-{os.getpid()}")
-    stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):  # first: a stop while warming up ends it cleanly
         signal.signal(sig, lambda *_: stop.set())
     backend = SimulatedBackend(int(args.max_work))
@@ -28,8 +32,6 @@ def run_worker(args: argparse.Namespace) -> int:
     if stop.is_set():
         return 0
     info = WorkerInfo(worker_id, backend.kind, args.capacity, PROTOCOL_VERSION, host)
-    if args.exit_with_parent:
-        threading.Thread(target=_stop_when_orphaned, args=(os.getppid(), stop), daemon=True).start()
     config = zenoh_config.config_or_local_router(args)
     try:
         session = zenoh_config.open_session(config, wait=None, what=f"worker {worker_id}", stop=stop.is_set)
@@ -66,7 +68,8 @@ def _say(line: str) -> None:
 
 
 def _stop_when_orphaned(parent: int, stop: threading.Event) -> None:
-    """For local workers of ``animat evolve``: stop (draining) if the coordinator dies."""
+    """For local workers of ``animat evolve``: stop (draining) if the coordinator, ``parent``, dies
+    (where the parent-death signal of ``coordinator.evaluation.launch`` is not there to kill them)."""
     while not stop.wait(0.5):
         if os.getppid() != parent:
             stop.set()

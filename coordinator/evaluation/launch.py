@@ -9,6 +9,7 @@ them at the end. With ``--connect`` or a zenoh config it joins that network.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import msgpack
 import zenoh
@@ -35,11 +37,41 @@ def free_loopback_port() -> int:
         return s.getsockname()[1]
 
 
+_PR_SET_PDEATHSIG = 1
+"""Linux prctl(2): the signal a process gets when the thread that forked it ends."""
+
+
+def _die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that has the child killed (SIGKILL) when this process dies, from before its
+    first instruction: Linux's parent-death signal, set between fork and exec; a child whose parent
+    died before that exits at once. None where there is no prctl (not Linux) or when called from a
+    thread other than the main one (the signal follows the forking thread, not the process)."""
+    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    parent = os.getpid()
+
+    def preexec() -> None:  # in the child, between fork and exec: libc calls only
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the signal was set: nobody would send it
+            os._exit(0)
+
+    return preexec
+
+
 def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subprocess.Popen]:
     """``n`` worker processes connecting to ``endpoint`` (client mode, loopback).
 
-    They drain and exit when told (SIGTERM) or when their parent, the coordinator, dies.
+    They drain and exit when told (SIGTERM); they die with their parent, the coordinator, however
+    it ends and at any moment, warm-up included: on Linux by the parent-death signal
+    (:func:`_die_with_parent`), elsewhere by ``--exit-with-parent`` once warmed up.
     """
+    preexec = _die_with_parent()
     return [
         subprocess.Popen(
             [
@@ -54,11 +86,13 @@ def start_local_workers(n: int, endpoint: str, namespace: str) -> list[subproces
                 "--id",
                 f"local-{os.getpid()}-{i}",
                 "--exit-with-parent",
+                str(os.getpid()),
                 "--quiet",
             ],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             start_new_session=True,  # a Ctrl-C reaches the coordinator only; it stops its workers
+            preexec_fn=preexec,
         )
         for i in range(n)
     ]
