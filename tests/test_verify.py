@@ -32,8 +32,8 @@ def table_of(*worker_ids: str) -> tuple[WorkerTable, list[str]]:
     table = WorkerTable("ns", said.append, said.append)
     for wid in worker_ids:
         table.announce(
-            f"ns/alive/worker/{wid}/sim/16/{PROTOCOL_VERSION}/h",
-            WorkerInfo(wid, "sim", 16, PROTOCOL_VERSION, "h"),
+            f"ns/alive/worker/{wid}/sim/16/{PROTOCOL_VERSION}/h/z{wid}",
+            WorkerInfo(wid, "sim", 16, PROTOCOL_VERSION, "h", session=f"z{wid}"),
         )
     return table, said
 
@@ -95,11 +95,27 @@ def test_implausible_results_are_named(results):
 def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves():
     pool, said = table_of("w1")
     assert pool.trusted() == ["w1"]
-    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere"
+    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere/zother"
     pool.on_token(other, True)
     assert pool.trusted() == [] and "worker id w1 is announced twice" in said[-1]
     pool.on_token(other, False)
     assert pool.trusted() == ["w1"] and "announced once again" in said[-1]
+
+
+def test_only_the_announcing_session_answers_for_a_worker():
+    pool, said = table_of("w1", "w2")
+    assert pool.replied_by("w1", "zw1") and pool.replied_by("w2", "zw2")
+    assert not pool.replied_by("w1", "zw2")  # w2's session is not w1's
+    assert not pool.replied_by("w1", "zimpostor") and not pool.replied_by("w2", "zimpostor")
+    assert not pool.replied_by("w1", None)
+    assert not pool.replied_by("w1", "zrouter", quiet=True)  # zenoh's own Timeout, from a router
+    assert said == [
+        "ignoring a reply to worker w1 from session zw2, which did not announce it",
+        "ignoring a reply to worker w1 from session zimpostor, which did not announce it",
+        "ignoring a reply to worker w1 naming no session",
+    ]  # each session named once
+    assert pool.trusted() == ["w1", "w2"] and not pool.faults and not pool.quarantined
+    assert not pool.replied_by("gone", "zw1")
 
 
 def test_run_files_refuse_non_standard_json(tmp_path):
