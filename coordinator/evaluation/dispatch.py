@@ -12,6 +12,18 @@ another maze than the run's (its arena, docs/protocol.md §1) is no worker of th
 run: it is never sent a trial, and a run with no other worker waits, saying where
 the robots stand (never evaluating in this process instead).
 
+Stragglers (``coordinator.evaluation.stragglers``): a simulated query still
+unanswered after max(3 × the pool's median time for a query of its size, 0.2 s)
+is overdue. Once nothing is left to send, its candidates are sent again to a
+worker with room that is not slow (a check that only slow workers may run is
+evaluated in this process); its worker keeps them too, and the first reply that
+finishes a candidate wins (speculative re-execution: trials are deterministic,
+so the results do not change). Its worker is said once to be slow and, for 30 s,
+gets only candidates that no other worker may run. An overdue query whose
+candidates all finished elsewhere leaves the dispatch: its late reply is
+ignored and is no fault; only zenoh's ``Timeout`` still quarantines its worker
+(in a later generation too). Robot trials are never re-sent.
+
 Every result is checked for plausibility, and a sample is re-evaluated on
 another worker or in this process (``coordinator.evaluation.verify``): a worker
 whose result differs is quarantined and its results of the generation are
@@ -33,7 +45,7 @@ import queue
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
@@ -41,6 +53,7 @@ import numpy as np
 import zenoh
 
 from coordinator.evaluation.evaluate import InProcessEvaluator, Interrupted, TrialSpec
+from coordinator.evaluation.stragglers import Pace
 from coordinator.evaluation.verify import IN_PROCESS, PROBATION, VERIFY_SHARE, Verifier, plausibility_error
 from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
 from shared import zenoh_config
@@ -65,6 +78,19 @@ def default_timeout(kind: str, n_candidates: int, spec: TrialSpec) -> float:
     if kind == "sim":
         return 30.0 + 0.01 * n_candidates * spec.max_steps / 2000
     return n_candidates * (2.0 * trial_time + 300.0)
+
+
+def _tidy(pending: deque[_Task]) -> None:
+    """Drop from ``pending`` the tasks finished meanwhile (another copy won) and second entries."""
+    seen: set[int] = set()
+    keep = []
+    for t in pending:
+        if t.result is None and id(t) not in seen:
+            seen.add(id(t))
+            keep.append(t)
+    if len(keep) != len(pending):
+        pending.clear()
+        pending.extend(keep)
 
 
 def _short(message: str, limit: int = 200) -> str:
@@ -100,6 +126,10 @@ class _Query:
     timeout: float
     answered: bool = False
     replier: str | None = None
+    sent: float = field(default_factory=time.monotonic)
+    """When it was sent (``time.monotonic``, s)."""
+    resent: bool = False
+    """Whether it was overdue and its tasks were sent again (``coordinator.evaluation.stragglers``)."""
 
 
 class ZenohEvaluator:
@@ -160,6 +190,7 @@ class ZenohEvaluator:
             maze=spec.maze, start=spec.start or None,
         )  # fmt: skip
         self.verifier = Verifier(spec, self.table, verify_share, probation)
+        self.pace = Pace()
         self._here = InProcessEvaluator(spec)
         self._encoder = RequestEncoder(
             spec.maze, start, spec.robot, spec.fuzzy, spec.max_steps, spec.blame_window, spec.credit
@@ -169,6 +200,7 @@ class ZenohEvaluator:
         self._queries: dict[int, _Query] = {}
         self._ids = itertools.count()
         self._charged: set[int] = set()
+        self._overtaken: dict[int, _Query] = {}
         self._said_waiting = -math.inf
         self._alive = session.liveliness().declare_subscriber(
             alive_pattern(namespace), self._on_alive, history=True
@@ -285,19 +317,22 @@ class ZenohEvaluator:
         unchecked = [t for t in tasks if t.index in early]
 
         def requeue(q: _Query, error: str | None) -> None:
-            """Send ``q``'s unfinished tasks again; ``error``: a failed try (None: not their fault)."""
+            """Send ``q``'s unfinished tasks again; ``error``: a failed try (None: not their fault).
+            An overdue query's task already sent again waits for that query."""
             for t in reversed(q.tasks):
                 if t.result is None:
                     if error is not None:
                         t.failures.append((q.worker, error, q.qid))
-                    pending.appendleft(t)
+                    if not self._in_flight_elsewhere(t, q):
+                        pending.appendleft(t)
 
         try:
             while left:
                 if self.stop():
                     raise Interrupted()
+                _tidy(pending)
                 trusted = self.table.trusted()
-                left -= self._settle(pending, trusted, rule_sets, seeds)
+                left -= self._settle(pending, self._not_slow(trusted), rule_sets, seeds)
                 self._dispatch(pending, trusted, rule_sets, seeds, len(tasks))
                 if unchecked and (new := [c for t in unchecked if (c := self._twin(t, len(tasks) == 1))]):
                     unchecked = [t for t in unchecked if t.index not in {c.index for c in new}]
@@ -305,24 +340,116 @@ class ZenohEvaluator:
                     pending.extend(new)
                     left += len(new)
                     continue  # send them (or run them here) now, not after the next event
+                wait = 0.1
+                if not pending:  # every task is in flight or done: overdue ones go to faster workers
+                    wait = self._resend_overdue(pending, trusted)
+                    if pending:
+                        continue  # send them (or run them here) now
                 if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
                 else:
                     waiting_since = None
                 try:
-                    kind, qid, data = self._events.get(timeout=0.1)
+                    kind, qid, data = self._events.get(timeout=wait)
                 except queue.Empty:
                     continue
                 if kind == "alive":
                     self._worker_event(qid, data, requeue)
+                elif qid in self._overtaken:
+                    self._overtaken_event(kind, qid, data)
                 else:
+                    q = self._queries.get(qid)
+                    first = kind == "ok" and q is not None and not q.answered
                     left -= self._reply_event(kind, qid, data, requeue, pending, rule_sets, seeds)
+                    if first and q.answered:
+                        self._timed(q)
+                    self._retire_overtaken()
                 self._recall_untrusted(requeue)
         finally:
             for qid in list(self._queries):
-                self._release(self._queries.pop(qid))
+                q = self._queries.pop(qid)
+                self._release(q)
+                if q.resent and not q.answered:
+                    self._overtaken[qid] = q  # still bound by its deadline, in the next generations too
         return twins
+
+    def _in_flight_elsewhere(self, t: _Task, q: _Query) -> bool:
+        """Whether ``t`` of overdue query ``q`` was sent again in a query neither answered nor overdue."""
+        if not self._queries.get(q.qid, q).resent:
+            return False  # only an overdue query's tasks are in two queries
+        return any(
+            o.qid != q.qid and not (o.answered or o.resent) and t in o.tasks for o in self._queries.values()
+        )
+
+    def _timed(self, q: _Query) -> None:
+        """Record how long answered query ``q`` took, if it gave results of a simulated worker."""
+        if self.table.kinds.get(q.worker) == "sim" and any(t.query == q.qid for t in q.tasks):
+            self.pace.record(len(q.tasks), time.monotonic() - q.sent)
+
+    def _retire_overtaken(self) -> None:
+        """Overdue queries whose tasks all finished elsewhere leave the dispatch (freeing their
+        worker's slot): their replies, whenever they come, only await the query's deadline."""
+        for q in [q for q in self._queries.values() if q.resent and not q.answered]:
+            if all(t.result is not None for t in q.tasks):
+                self._release(self._queries.pop(q.qid))
+                self._overtaken[q.qid] = q
+        now = time.monotonic()  # bounded: zenoh ends every query by its timeout (pump() may eat the end)
+        for qid in [qid for qid, q in self._overtaken.items() if now > q.sent + q.timeout + 60.0]:
+            del self._overtaken[qid]
+
+    def _overtaken_event(self, kind: str, qid: int, data) -> None:
+        """A reply to an overdue query whose candidates were finished elsewhere: ignored (the worker
+        was slow, not wrong), except zenoh's ``Timeout``, which quarantines its worker as ever."""
+        q = self._overtaken[qid]
+        if kind == "done":
+            del self._overtaken[qid]
+        elif kind == "err" and data[0] == b"Timeout":
+            del self._overtaken[qid]
+            self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+
+    def _resend_overdue(self, pending: deque[_Task], trusted: list[str]) -> float:
+        """Put back in (empty) ``pending`` the unfinished tasks of each overdue simulated query that
+        has somewhere better to go: a worker with room that is neither slow nor the one holding
+        them (which keeps them too: the first reply wins), or, for a check that only slow workers
+        may run, this process; its worker is found slow. Returns the s to wait for events before
+        looking again (at most 0.1; sooner if a query is overdue sooner)."""
+        wait = 0.1
+        now = time.monotonic()
+        kinds = self.table.kinds
+        for q in list(self._queries.values()):
+            if q.answered or q.resent or kinds.get(q.worker) != "sim":
+                continue  # robot trials are not repeatable
+            limit = self.pace.limit(len(q.tasks))
+            if limit is None:
+                return wait  # no query answered yet: nothing is overdue
+            age = now - q.sent
+            if age < limit:
+                wait = min(wait, limit - age)
+                continue
+            others = [w for w in trusted if w != q.worker and not self.pace.slow(w, now)]
+            room = [w for w in others if len(self.table.alive[w].inflight) < self.max_inflight]
+            again = [t for t in q.tasks if t.result is None]
+            if not any(
+                any(t.may_run_on(w, kinds[w]) for w in room)
+                or ((t.avoid or t.failures) and not any(t.may_run_on(w, kinds[w]) for w in others))
+                for t in again
+            ):
+                continue  # the workers that may run them are busy: they stay where they are
+            q.resent = True
+            pending.extend(again)
+            if self.pace.mark_slow(q.worker, now):
+                typical = self.pace.typical(len(q.tasks)) or 0.0
+                self.say(
+                    f"worker {q.worker} is slow (no reply in {age:.1f} s to a query the pool answers in "
+                    f"{typical:.2g} s): re-sending its candidates to other workers"
+                )
+        return wait
+
+    def _not_slow(self, trusted: list[str]) -> list[str]:
+        """The workers of ``trusted`` not found slow lately (all of them if every one was)."""
+        now = time.monotonic()
+        return [w for w in trusted if not self.pace.slow(w, now)] or trusted
 
     def _twin(self, task: _Task, lone: bool) -> _Task | None:
         """The check of ``task`` once it is in flight on a simulated worker (None before, or on a
@@ -470,26 +597,38 @@ class ZenohEvaluator:
             )
 
     def _dispatch(self, pending, trusted, rule_sets, seeds, n) -> None:
+        """Send pending tasks in batches to the trusted workers with room, those not slow first (the
+        batch size shares the generation among them); a slow worker gets only what they may not run."""
         if not pending or not trusted:
             return
-        for wid in trusted:
+        fast = self._not_slow(trusted)
+        fair = max(1, math.ceil(n / (self.max_inflight * len(fast))))
+        for wid in fast + [w for w in trusted if w not in fast]:
             worker = self.table.alive[wid]
+            rather = () if wid in fast else fast
             while pending and len(worker.inflight) < self.max_inflight:
-                fair = max(1, math.ceil(n / (self.max_inflight * len(trusted))))
                 size = min(self.batch_size or worker.info.capacity, worker.info.capacity, fair)
-                batch = self._take(pending, wid, size)
+                batch = self._take(pending, wid, size, rather)
                 if not batch:
                     break
                 self._send(wid, batch, rule_sets, seeds)
 
-    def _take(self, pending: deque[_Task], wid: str, size: int) -> list[_Task]:
-        """Up to ``size`` pending tasks ``wid`` may run, all asking for trajectories or none."""
+    def _take(self, pending: deque[_Task], wid: str, size: int, rather: Sequence[str] = ()) -> list[_Task]:
+        """Up to ``size`` pending tasks ``wid`` may run, all asking for trajectories or none; none that
+        ``wid`` already runs (an overdue query's), nor any that a worker in ``rather`` may run."""
+        kinds = self.table.kinds
+        held = {
+            id(t) for qid in self.table.alive[wid].inflight if (q := self._queries.get(qid)) for t in q.tasks
+        }
         batch: list[_Task] = []
         for t in list(pending):
             if len(batch) == size:
                 break
-            if t.may_run_on(wid, self.table.kinds[wid]) and (
-                not batch or t.trajectory == batch[0].trajectory
+            if (
+                id(t) not in held
+                and t.may_run_on(wid, kinds[wid])
+                and (not batch or t.trajectory == batch[0].trajectory)
+                and not any(t.may_run_on(w, kinds[w]) for w in rather)
             ):
                 batch.append(t)
                 pending.remove(t)

@@ -1,0 +1,81 @@
+"""Stragglers: how long the pool takes for a query, when a query is overdue, which worker is slow.
+
+A slow but honest worker (correct replies, seconds late) would hold up every
+generation for its whole delay. The dispatcher (``coordinator.evaluation.dispatch``)
+times every simulated query that gave results, from its sending to its ok reply,
+in seconds per candidate (the last :data:`SAMPLES` queries). A query of n
+candidates still unanswered after
+
+    max(FACTOR × the pool's median seconds per candidate × n, FLOOR)
+
+is *overdue*: once nothing is left to send and a faster worker has room, its
+candidates are sent again to another worker (speculative re-execution, as
+MapReduce's backup tasks and Spark's speculation), and the first reply that
+finishes a candidate wins. Simulated trials are deterministic, so a candidate's
+result is the same whichever worker wins. The overdue query's worker is *slow*
+for :data:`SLOW_FOR` seconds: it gets only candidates no other worker may take,
+so the next generations do not wait for it. Nothing before the first query's
+reply is overdue; robot trials are never re-sent (they cannot be repeated).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections import deque
+
+FACTOR = 3.0
+"""A query out this many times the pool's median time for its size is overdue."""
+FLOOR = 0.2
+"""s: no query is overdue sooner (a few milliseconds of jitter are no straggler)."""
+SLOW_FOR = 30.0
+"""s a worker whose query was overdue gets only what no other worker may take."""
+SAMPLES = 200
+"""Most recent query times the pool's median is taken over."""
+
+
+class Pace:
+    """The pool's query times, and the workers found slow (times in s, from ``time.monotonic``)."""
+
+    def __init__(
+        self, factor: float = FACTOR, floor: float = FLOOR, slow_for: float = SLOW_FOR, samples: int = SAMPLES
+    ) -> None:
+        self.factor = factor
+        self.floor = floor
+        self.slow_for = slow_for
+        self._per_candidate: deque[float] = deque(maxlen=samples)
+        self._median: float | None = None
+        self._slow_until: dict[str, float] = {}
+        self._named: set[str] = set()
+
+    def record(self, n_candidates: int, seconds: float) -> None:
+        """A query of ``n_candidates`` answered ``seconds`` after it was sent."""
+        self._per_candidate.append(seconds / max(1, n_candidates))
+        self._median = None
+
+    def typical(self, n_candidates: int) -> float | None:
+        """s the pool's median query of ``n_candidates`` takes (None before any reply)."""
+        if not self._per_candidate:
+            return None
+        if self._median is None:
+            self._median = statistics.median(self._per_candidate)
+        return self._median * n_candidates
+
+    def limit(self, n_candidates: int) -> float | None:
+        """s after which a query of ``n_candidates`` is overdue (None before any reply)."""
+        typical = self.typical(n_candidates)
+        return None if typical is None else max(self.factor * typical, self.floor)
+
+    def slow(self, wid: str, now: float | None = None) -> bool:
+        """Whether ``wid`` had an overdue query in the last ``slow_for`` s."""
+        until = self._slow_until.get(wid)
+        return until is not None and (time.monotonic() if now is None else now) < until
+
+    def mark_slow(self, wid: str, now: float | None = None) -> bool:
+        """``wid`` had a query overdue; returns True the first time in the run (to say so once)."""
+        now = time.monotonic() if now is None else now
+        self._slow_until = {w: t for w, t in self._slow_until.items() if t > now}  # only the current ones
+        self._slow_until[wid] = now + self.slow_for
+        first = wid not in self._named
+        self._named.add(wid)
+        return first
