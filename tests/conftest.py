@@ -7,6 +7,7 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 import uuid
@@ -91,6 +92,26 @@ def workers(router, namespace, session):
         if wait:
             wait_for_workers(session, namespace, len([p for p in started if p.poll() is None]))
         return procs
+
+    yield start
+    stop_processes(started)
+
+
+@pytest.fixture
+def rogues(router, namespace):
+    """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour, *extra)``."""
+    started: list[subprocess.Popen] = []
+
+    def start(worker_id: str, behaviour: str, *extra: str) -> subprocess.Popen:
+        command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
+        started.append(
+            subprocess.Popen(
+                [sys.executable, *command, "--id", worker_id, "--behaviour", behaviour, *extra],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        return started[-1]
 
     yield start
     stop_processes(started)

@@ -2,15 +2,12 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import TrialSpec
-from coordinator.evaluation.launch import stop_processes
 from coordinator.evaluation.publish import RunPublisher
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
@@ -21,26 +18,6 @@ from tests.conftest import wait_for_workers
 from tests.helpers import PITT1, animat, fitness_columns, rest_of_output, spawn
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def rogues(router, namespace):
-    """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour)``."""
-    started: list[subprocess.Popen] = []
-
-    def start(worker_id: str, behaviour: str) -> subprocess.Popen:
-        command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
-        started.append(
-            subprocess.Popen(
-                [sys.executable, *command, "--id", worker_id, "--behaviour", behaviour],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-        )
-        return started[-1]
-
-    yield start
-    stop_processes(started)
 
 
 def strict_json(text: str):
