@@ -19,7 +19,8 @@ worker with room that is not slow (a check that only slow workers may run is
 evaluated in this process); its worker keeps them too, and the first reply that
 finishes a candidate wins (speculative re-execution: trials are deterministic,
 so the results do not change). Its worker is said once to be slow and, for 30 s,
-gets only candidates that no other worker may run. An overdue query whose
+gets only candidates that no other worker may run (unless that query's reply
+comes within twice its limit after all: a hiccup). An overdue query whose
 candidates all finished elsewhere leaves the dispatch: its late reply is
 ignored and is no fault; only zenoh's ``Timeout`` still quarantines its worker
 (in a later generation too). Robot trials are never re-sent.
@@ -383,9 +384,14 @@ class ZenohEvaluator:
         )
 
     def _timed(self, q: _Query) -> None:
-        """Record how long answered query ``q`` took, if it gave results of a simulated worker."""
+        """Record how long answered query ``q`` took, if it gave results of a simulated worker; an
+        overdue one answered within twice its limit was a hiccup: its worker is not slow."""
+        took = time.monotonic() - q.sent
         if self.table.kinds.get(q.worker) == "sim" and any(t.query == q.qid for t in q.tasks):
-            self.pace.record(len(q.tasks), time.monotonic() - q.sent)
+            self.pace.record(len(q.tasks), took)
+        limit = self.pace.limit(len(q.tasks))
+        if q.resent and limit is not None and took <= 2 * limit:
+            self.pace.forgive(q.worker)
 
     def _retire_overtaken(self) -> None:
         """Overdue queries whose tasks all finished elsewhere leave the dispatch (freeing their
@@ -402,7 +408,10 @@ class ZenohEvaluator:
         """A reply to an overdue query whose candidates were finished elsewhere: ignored (the worker
         was slow, not wrong), except zenoh's ``Timeout``, which quarantines its worker as ever."""
         q = self._overtaken[qid]
-        if kind == "done":
+        if kind == "ok" and not q.answered:
+            q.answered = True
+            self._timed(q)
+        elif kind == "done":
             del self._overtaken[qid]
         elif kind == "err" and data[0] == b"Timeout":
             del self._overtaken[qid]

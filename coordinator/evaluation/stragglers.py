@@ -14,8 +14,10 @@ MapReduce's backup tasks and Spark's speculation), and the first reply that
 finishes a candidate wins. Simulated trials are deterministic, so a candidate's
 result is the same whichever worker wins. The overdue query's worker is *slow*
 for :data:`SLOW_FOR` seconds: it gets only candidates no other worker may take,
-so the next generations do not wait for it. Nothing before the first query's
-reply is overdue; robot trials are never re-sent (they cannot be repeated).
+so the next generations do not wait for it; unless the overdue query's reply
+comes within twice its limit after all (a hiccup, not a slow worker). Nothing
+before the first query's reply is overdue; robot trials are never re-sent (they
+cannot be repeated).
 """
 
 from __future__ import annotations
@@ -70,6 +72,10 @@ class Pace:
         """Whether ``wid`` had an overdue query in the last ``slow_for`` s."""
         until = self._slow_until.get(wid)
         return until is not None and (time.monotonic() if now is None else now) < until
+
+    def forgive(self, wid: str) -> None:
+        """``wid``'s overdue query was answered soon after all: it is not slow."""
+        self._slow_until.pop(wid, None)
 
     def mark_slow(self, wid: str, now: float | None = None) -> bool:
         """``wid`` had a query overdue; returns True the first time in the run (to say so once)."""
