@@ -37,15 +37,19 @@ def test_the_pools_median_is_over_its_latest_queries_only():
     assert pace.typical(1) == 1.0
 
 
-def test_a_slow_worker_is_named_once_and_stays_slow_for_a_while():
+def test_a_slow_worker_is_named_once_and_stays_slow_for_a_while_longer_each_time():
     pace = Pace(slow_for=30.0)
     assert not pace.slow("s1", now=100.0)
     assert pace.mark_slow("s1", now=100.0)  # the first time: say so
+    assert not pace.mark_slow("s1", now=101.0)  # its other query: slow already, for no longer
     assert pace.slow("s1", now=129.0) and not pace.slow("s1", now=130.5)
-    assert not pace.mark_slow("s1", now=131.0)  # slow again later: said already
-    assert pace.slow("s1", now=160.0) and not pace.slow("f1", now=160.0)
+    assert not pace.mark_slow("s1", now=131.0)  # slow again later: said already, for twice as long
+    assert pace.slow("s1", now=190.0) and not pace.slow("s1", now=191.5)
+    assert not pace.slow("f1", now=150.0)
+    pace.mark_slow("s1", now=200.0)
     pace.forgive("s1")  # its overdue query was answered soon after all
-    assert not pace.slow("s1", now=160.0)
+    assert not pace.slow("s1", now=200.5)
+    assert not pace.mark_slow("s1", now=300.0) and not pace.slow("s1", now=330.5)  # 30 s again
 
 
 def evolve(tmp_path, name, *args):

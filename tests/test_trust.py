@@ -57,18 +57,21 @@ def test_lying_and_nan_workers_are_quarantined_and_the_run_equals_in_process(
             strict_json(line)
 
 
-def test_silent_worker_is_dropped_after_its_first_timeout(
+def test_silent_worker_stalls_no_generation_and_is_dropped_at_its_first_timeout(
     tmp_path, router, namespace, workers, session, rogues
 ):
     workers(1)
     rogues("silent", "silent")
     wait_for_workers(session, namespace, 2)
-    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "4", "--json")
-    run(tmp_path, "local", "--in-process")
+    longer = ("--generations", "40")  # the run outlasts the timeout
+    proc = run(
+        tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "2", "--json", *longer
+    )
+    run(tmp_path, "local", "--in-process", *longer)
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
-    assert proc.stderr.count("worker silent quarantined for this run: no reply within 4 s") == 1
+    assert proc.stderr.count("worker silent quarantined for this run: no reply within 2 s") == 1
     times = [json.loads(line)["wall_time"] for line in proc.stdout.splitlines()]
-    assert times[0] >= 4 and max(times[1:]) < 2, times  # one stall, then normal generations
+    assert max(times) < 2, times  # its candidates went to the other worker: no generation waited 2 s
 
 
 def test_bogus_tokens_do_not_abort_a_run(tmp_path, router, namespace, workers, session):

@@ -18,12 +18,13 @@ is overdue. Once nothing is left to send, its candidates are sent again to a
 worker with room that is not slow (a check that only slow workers may run is
 evaluated in this process); its worker keeps them too, and the first reply that
 finishes a candidate wins (speculative re-execution: trials are deterministic,
-so the results do not change). Its worker is said once to be slow and, for 30 s,
-gets only candidates that no other worker may run (unless that query's reply
-comes within twice its limit after all: a hiccup). An overdue query whose
-candidates all finished elsewhere leaves the dispatch: its late reply is
-ignored and is no fault; only zenoh's ``Timeout`` still quarantines its worker
-(in a later generation too). Robot trials are never re-sent.
+so the results do not change). Its worker is said once to be slow and, for 30 s
+(doubling each time again), gets only candidates that no other worker may run
+(unless that query's reply comes within twice its limit after all: a hiccup).
+An overdue query whose candidates all finished elsewhere leaves the dispatch:
+its late reply is ignored and is no fault; only zenoh's ``Timeout`` still
+quarantines its worker (in a later generation too). Robot trials are never
+re-sent.
 
 Every result is checked for plausibility, and a sample is re-evaluated on
 another worker or in this process (``coordinator.evaluation.verify``): a worker

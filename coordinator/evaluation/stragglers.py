@@ -13,7 +13,8 @@ candidates are sent again to another worker (speculative re-execution, as
 MapReduce's backup tasks and Spark's speculation), and the first reply that
 finishes a candidate wins. Simulated trials are deterministic, so a candidate's
 result is the same whichever worker wins. The overdue query's worker is *slow*
-for :data:`SLOW_FOR` seconds: it gets only candidates no other worker may take,
+for :data:`SLOW_FOR` seconds (doubling each time it is found slow again, at most
+:data:`MAX_SLOW_FOR`): it gets only candidates no other worker may take,
 so the next generations do not wait for it; unless the overdue query's reply
 comes within twice its limit after all (a hiccup, not a slow worker). Nothing
 before the first query's reply is overdue; robot trials are never re-sent (they
@@ -31,7 +32,10 @@ FACTOR = 3.0
 FLOOR = 0.2
 """s: no query is overdue sooner (a few milliseconds of jitter are no straggler)."""
 SLOW_FOR = 30.0
-"""s a worker whose query was overdue gets only what no other worker may take."""
+"""s a worker whose query was overdue gets only what no other worker may take (doubling each time
+it is found slow again, at most :data:`MAX_SLOW_FOR`)."""
+MAX_SLOW_FOR = 600.0
+"""Most s a worker found slow again and again gets only what no other worker may take."""
 SAMPLES = 200
 """Most recent query times the pool's median is taken over."""
 
@@ -48,6 +52,7 @@ class Pace:
         self._per_candidate: deque[float] = deque(maxlen=samples)
         self._median: float | None = None
         self._slow_until: dict[str, float] = {}
+        self._times_slow: dict[str, int] = {}
         self._named: set[str] = set()
 
     def record(self, n_candidates: int, seconds: float) -> None:
@@ -69,19 +74,25 @@ class Pace:
         return None if typical is None else max(self.factor * typical, self.floor)
 
     def slow(self, wid: str, now: float | None = None) -> bool:
-        """Whether ``wid`` had an overdue query in the last ``slow_for`` s."""
+        """Whether ``wid`` was found slow lately (and not forgiven)."""
         until = self._slow_until.get(wid)
         return until is not None and (time.monotonic() if now is None else now) < until
 
     def forgive(self, wid: str) -> None:
         """``wid``'s overdue query was answered soon after all: it is not slow."""
         self._slow_until.pop(wid, None)
+        self._times_slow.pop(wid, None)
 
     def mark_slow(self, wid: str, now: float | None = None) -> bool:
-        """``wid`` had a query overdue; returns True the first time in the run (to say so once)."""
+        """``wid`` had a query overdue (and was not slow): slow for ``slow_for`` s, doubling each
+        time again; returns True the first time in the run (to say so once)."""
         now = time.monotonic() if now is None else now
+        if self.slow(wid, now):
+            return False  # another of its queries: found slow already
         self._slow_until = {w: t for w, t in self._slow_until.items() if t > now}  # only the current ones
-        self._slow_until[wid] = now + self.slow_for
+        n = self._times_slow.get(wid, 0)
+        self._slow_until[wid] = now + min(MAX_SLOW_FOR, self.slow_for * 2**n)
+        self._times_slow[wid] = n + 1
         first = wid not in self._named
         self._named.add(wid)
         return first
