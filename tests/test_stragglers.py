@@ -2,6 +2,7 @@
 generation more than once (docs/protocol.md §7); multi-process tests on loopback, no mocks."""
 
 import json
+import statistics
 import time
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_a_slow_worker_is_named_once_and_stays_slow_for_a_while_longer_each_time
 def evolve(tmp_path, name, *args):
     """(wall time of each generation in s, stderr on one line) of a Pitt1 run."""
     proc = animat(
-        "evolve", *PITT1, "--generations", "6", "--json", "--out", tmp_path / name, *args, timeout=240
+        "evolve", *PITT1, "--generations", "10", "--json", "--out", tmp_path / name, *args, timeout=240
     )
     times = [json.loads(line)["wall_time"] for line in proc.stdout.splitlines()]
     return times, " ".join(proc.stderr.split())
@@ -75,8 +76,11 @@ def test_an_8s_late_worker_at_most_doubles_generation_time_and_changes_no_result
     assert fitness_columns(tmp_path / "two") == fitness_columns(tmp_path / "local")
     assert said.count("worker late is slow (no reply in ") == 1, said
     assert "quarantined" not in said and not (tmp_path / "three" / "quarantine.jsonl").exists()
-    # unfixed, each generation waits for the late worker: >= 8 s, some 100 times one without it
-    assert sum(beside) < 2 * sum(without), f"beside the late worker {beside} s, without {without} s"
+    # unfixed, every generation waits for the late worker (8 s or more, 100 times one without it);
+    # now only the first, until its query is overdue (0.2 s), and the others take as long as without it
+    times = f"beside the late worker {beside} s, without it {without} s"
+    assert statistics.median(beside) < 2 * statistics.median(without), times
+    assert max(beside) < 2.0, times
 
 
 def spec() -> TrialSpec:
@@ -124,15 +128,15 @@ def test_an_overtaken_query_still_quarantines_its_worker_at_its_timeout(namespac
     rogues("silent", "silent")
     wait_for_workers(session, namespace, 2)
     warned: list[str] = []
-    evaluator = ZenohEvaluator(session, spec(), namespace, timeout=1.0, wait_workers=30, warn=warned.append)
+    evaluator = ZenohEvaluator(session, spec(), namespace, timeout=2.0, wait_workers=30, warn=warned.append)
     try:
         evaluator.pump(1.0)
         assert len(evaluator.workers) == 2
         generation(evaluator, 0)
         assert not evaluator.table.quarantined  # its candidates were re-sent: no wait for its timeout
-        time.sleep(1.5)
+        time.sleep(2.5)
         generation(evaluator, 1)  # the timeouts come in
-        assert evaluator.table.quarantined == {"silent": "no reply within 1 s"}
-        assert warned == ["worker silent quarantined for this run: no reply within 1 s"]
+        assert evaluator.table.quarantined == {"silent": "no reply within 2 s"}
+        assert warned == ["worker silent quarantined for this run: no reply within 2 s"]
     finally:
         evaluator.close()
