@@ -38,19 +38,21 @@ def test_the_pools_median_is_over_its_latest_queries_only():
     assert pace.typical(1) == 1.0
 
 
-def test_a_slow_worker_is_named_once_and_stays_slow_for_a_while_longer_each_time():
+def test_a_slow_worker_stays_slow_for_a_while_longer_each_time_and_is_named_once():
     pace = Pace(slow_for=30.0)
     assert not pace.slow("s1", now=100.0)
-    assert pace.mark_slow("s1", now=100.0)  # the first time: say so
-    assert not pace.mark_slow("s1", now=101.0)  # its other query: slow already, for no longer
+    pace.mark_slow("s1", now=100.0)
+    pace.mark_slow("s1", now=101.0)  # its other query: slow already, for no longer
     assert pace.slow("s1", now=129.0) and not pace.slow("s1", now=130.5)
-    assert not pace.mark_slow("s1", now=131.0)  # slow again later: said already, for twice as long
+    pace.mark_slow("s1", now=131.0)  # slow again later: for twice as long
     assert pace.slow("s1", now=190.0) and not pace.slow("s1", now=191.5)
     assert not pace.slow("f1", now=150.0)
     pace.mark_slow("s1", now=200.0)
     pace.forgive("s1")  # its overdue query was answered soon after all
     assert not pace.slow("s1", now=200.5)
-    assert not pace.mark_slow("s1", now=300.0) and not pace.slow("s1", now=330.5)  # 30 s again
+    pace.mark_slow("s1", now=300.0)
+    assert not pace.slow("s1", now=330.5)  # 30 s again
+    assert pace.name("s1") and not pace.name("s1")  # said once
 
 
 def evolve(tmp_path, name, *args):
@@ -75,6 +77,7 @@ def test_an_8s_late_worker_at_most_doubles_generation_time_and_changes_no_result
     assert fitness_columns(tmp_path / "three") == fitness_columns(tmp_path / "local")
     assert fitness_columns(tmp_path / "two") == fitness_columns(tmp_path / "local")
     assert said.count("worker late is slow (no reply in ") == 1, said
+    assert "its candidates go to other workers" in said
     assert "quarantined" not in said and not (tmp_path / "three" / "quarantine.jsonl").exists()
     # unfixed, every generation waits for the late worker (8 s or more, 100 times one without it);
     # now only the first, until its query is overdue (0.2 s), and the others take as long as without it

@@ -14,13 +14,14 @@ the robots stand (never evaluating in this process instead).
 
 Stragglers (``coordinator.evaluation.stragglers``): a simulated query still
 unanswered after max(3 × the pool's median time for a query of its size, 0.2 s)
-is overdue. Once nothing is left to send, its candidates are sent again to a
-worker with room that is not slow (a check that only slow workers may run is
-evaluated in this process); its worker keeps them too, and the first reply that
+is overdue. Once nothing is left that a worker with room may run, its
+candidates are sent again to such a worker that is not slow (a check that only
+slow workers may run is evaluated in this process); its worker keeps them too, and the first reply that
 finishes a candidate wins (speculative re-execution: trials are deterministic,
-so the results do not change). Its worker is said once to be slow and, for 30 s
-(doubling each time again), gets only candidates that no other worker may run
-(unless that query's reply comes within twice its limit after all: a hiccup).
+so the results do not change). Its worker is slow: for 30 s (doubling each time
+again) it gets only candidates that no other worker may run, unless that
+query's reply comes within twice its limit after all (a hiccup); past that it
+is said once to be slow.
 An overdue query whose candidates all finished elsewhere leaves the dispatch:
 its late reply is ignored and is no fault; only zenoh's ``Timeout`` still
 quarantines its worker (in a later generation too). Robot trials are never
@@ -342,11 +343,11 @@ class ZenohEvaluator:
                     pending.extend(new)
                     left += len(new)
                     continue  # send them (or run them here) now, not after the next event
-                wait = 0.1
-                if not pending:  # every task is in flight or done: overdue ones go to faster workers
-                    wait = self._resend_overdue(pending, trusted)
-                    if pending:
-                        continue  # send them (or run them here) now
+                # what is still pending waits for busy workers: overdue queries go to idle ones
+                waiting = len(pending)
+                wait = self._resend_overdue(pending, trusted)
+                if len(pending) > waiting:
+                    continue  # send them (or run them here) now
                 if left and not self.table.usable():
                     waiting_since = waiting_since or time.monotonic()
                     self._no_workers(waiting_since)
@@ -419,11 +420,12 @@ class ZenohEvaluator:
             self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
 
     def _resend_overdue(self, pending: deque[_Task], trusted: list[str]) -> float:
-        """Put back in (empty) ``pending`` the unfinished tasks of each overdue simulated query that
-        has somewhere better to go: a worker with room that is neither slow nor the one holding
-        them (which keeps them too: the first reply wins), or, for a check that only slow workers
-        may run, this process; its worker is found slow. Returns the s to wait for events before
-        looking again (at most 0.1; sooner if a query is overdue sooner)."""
+        """Put back in ``pending`` (just dispatched: what is left waits for busy workers) the
+        unfinished tasks of each overdue simulated query that has somewhere better to go: a worker
+        with room that is neither slow nor the one holding them (which keeps them too: the first
+        reply wins), or, for a check that only slow workers may run, this process; its worker is
+        found slow. Returns the s to wait for events before looking again (at most 0.1; sooner if a
+        query is overdue sooner)."""
         wait = 0.1
         now = time.monotonic()
         kinds = self.table.kinds
@@ -448,13 +450,23 @@ class ZenohEvaluator:
                 continue  # the workers that may run them are busy: they stay where they are
             q.resent = True
             pending.extend(again)
-            if self.pace.mark_slow(q.worker, now):
+            self.pace.mark_slow(q.worker, now)
+        self._say_slow(now)
+        return wait
+
+    def _say_slow(self, now: float) -> None:
+        """Say once that a worker is slow, when an overdue query of it is unanswered past twice its
+        limit (sooner, it may be a hiccup, forgiven)."""
+        for q in itertools.chain(self._queries.values(), self._overtaken.values()):
+            if not q.resent or q.answered or not self.pace.slow(q.worker, now):
+                continue
+            took, limit = now - q.sent, self.pace.limit(len(q.tasks)) or 0.0
+            if took > 2 * limit and self.pace.name(q.worker):
                 typical = self.pace.typical(len(q.tasks)) or 0.0
                 self.say(
-                    f"worker {q.worker} is slow (no reply in {age:.1f} s to a query the pool answers in "
-                    f"{typical:.2g} s): re-sending its candidates to other workers"
+                    f"worker {q.worker} is slow (no reply in {took:.1f} s to a query the pool answers in "
+                    f"{typical:.2g} s): its candidates go to other workers"
                 )
-        return wait
 
     def _not_slow(self, trusted: list[str]) -> list[str]:
         """The workers of ``trusted`` not found slow lately (all of them if every one was)."""

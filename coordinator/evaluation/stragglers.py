@@ -8,8 +8,8 @@ candidates still unanswered after
 
     max(FACTOR × the pool's median seconds per candidate × n, FLOOR)
 
-is *overdue*: once nothing is left to send and a faster worker has room, its
-candidates are sent again to another worker (speculative re-execution, as
+is *overdue*: once nothing is left that a faster worker with room may run, its
+candidates are sent again to such a worker (speculative re-execution, as
 MapReduce's backup tasks and Spark's speculation), and the first reply that
 finishes a candidate wins. Simulated trials are deterministic, so a candidate's
 result is the same whichever worker wins. The overdue query's worker is *slow*
@@ -83,16 +83,18 @@ class Pace:
         self._slow_until.pop(wid, None)
         self._times_slow.pop(wid, None)
 
-    def mark_slow(self, wid: str, now: float | None = None) -> bool:
-        """``wid`` had a query overdue (and was not slow): slow for ``slow_for`` s, doubling each
-        time again; returns True the first time in the run (to say so once)."""
+    def mark_slow(self, wid: str, now: float | None = None) -> None:
+        """``wid`` had a query overdue: slow for ``slow_for`` s, doubling each time again."""
         now = time.monotonic() if now is None else now
         if self.slow(wid, now):
-            return False  # another of its queries: found slow already
+            return  # another of its queries: found slow already
         self._slow_until = {w: t for w, t in self._slow_until.items() if t > now}  # only the current ones
         n = self._times_slow.get(wid, 0)
         self._slow_until[wid] = now + min(MAX_SLOW_FOR, self.slow_for * 2**n)
         self._times_slow[wid] = n + 1
+
+    def name(self, wid: str) -> bool:
+        """True the first time in the run: say that ``wid`` is slow (once)."""
         first = wid not in self._named
         self._named.add(wid)
         return first
