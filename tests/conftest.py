@@ -7,6 +7,7 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 import uuid
@@ -91,6 +92,33 @@ def workers(router, namespace, session):
         if wait:
             wait_for_workers(session, namespace, len([p for p in started if p.poll() is None]))
         return procs
+
+    yield start
+    stop_processes(started)
+
+
+@pytest.fixture
+def rogues(router, namespace):
+    """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour, *extra)``."""
+    started: list[subprocess.Popen] = []
+
+    def start(worker_id: str | None, behaviour: str, *extra: str) -> subprocess.Popen:
+        """A rogue worker ``worker_id``; None: a wildcard queryable announcing nothing, whose
+        session id is then the process's ``zid``."""
+        command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
+        command += ["--wildcard"] if worker_id is None else ["--id", worker_id]
+        started.append(
+            subprocess.Popen(
+                [sys.executable, *command, "--behaviour", behaviour, *extra],
+                stdout=subprocess.DEVNULL if worker_id else subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
+        )
+        if worker_id is None:
+            started[-1].zid = started[-1].stdout.readline().strip()
+            assert started[-1].zid, "the wildcard rogue did not start"
+        return started[-1]
 
     yield start
     stop_processes(started)

@@ -1,4 +1,5 @@
-"""A misbehaving worker: the real serving loop with a backend that lies, sends NaN, or never answers.
+"""A misbehaving worker: the real serving loop with a backend that lies, sends NaN, never answers, or
+answers correctly but late.
 
 Test fixture for result verification and fault counting:
 ``python -m tests.rogue_worker --connect EP --namespace NS --id ID --behaviour lie``.
@@ -6,7 +7,8 @@ Test fixture for result verification and fault counting:
 - ``lie``: the simulator's results with fitness × 1.5 (D unchanged, so only re-evaluation shows it);
 - ``nan``: fitness NaN;
 - ``silent``: takes queries and never answers them (until stopped);
-- ``honest``: the simulator's results.
+- ``honest``: the simulator's results;
+- ``late``: the simulator's results, each query answered ``--delay`` s (default 8) late.
 
 With ``--wildcard`` (and no ``--id``) it announces nothing: one queryable on ``NS/worker/*/eval``
 answers every worker's queries as that worker would (the reply naming the worker of the key),
@@ -31,15 +33,19 @@ from worker.sim.backend import SimulatedBackend
 
 
 class RogueBackend(SimulatedBackend):
-    def __init__(self, behaviour: str, stop: threading.Event) -> None:
+    def __init__(self, behaviour: str, stop: threading.Event, delay: float = 8.0) -> None:
         super().__init__()
         self.behaviour = behaviour
         self.stop = stop
+        self.delay = delay
 
     def evaluate(self, req: Request, abandon: Callable[[], bool] | None = None) -> list[TrialResult | str]:
         if self.behaviour == "silent":
             self.stop.wait()
             raise ValueError("stopped")
+        if self.behaviour == "late":
+            self.stop.wait(self.delay)  # queries wait behind, as on an overloaded machine
+            return super().evaluate(req, abandon)
         outcomes = super().evaluate(req, abandon)
         if self.behaviour == "honest":
             return outcomes
@@ -74,15 +80,16 @@ def main() -> None:
     parser.add_argument("--connect", required=True)
     parser.add_argument("--namespace", required=True)
     parser.add_argument("--id")
-    parser.add_argument("--behaviour", choices=("lie", "nan", "silent", "honest"), required=True)
+    parser.add_argument("--behaviour", choices=("lie", "nan", "silent", "honest", "late"), required=True)
     parser.add_argument("--wildcard", action="store_true")
+    parser.add_argument("--delay", type=float, default=8.0, help="s each query of 'late' waits")
     args = parser.parse_args()
     if (args.id is None) != args.wildcard:
         parser.error("give --id ID or --wildcard")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    backend = RogueBackend(args.behaviour, stop)
+    backend = RogueBackend(args.behaviour, stop, args.delay)
     backend.warm_up()
     with zenoh_config.open_session(zenoh_config.build_config(connect=[args.connect]), wait=10) as session:
         if args.wildcard:

@@ -2,15 +2,12 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import InProcessEvaluator, TrialSpec
-from coordinator.evaluation.launch import stop_processes
 from coordinator.evaluation.publish import RunPublisher
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
@@ -21,33 +18,6 @@ from tests.conftest import wait_for_workers
 from tests.helpers import PITT1, animat, fitness_columns, rest_of_output, spawn
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def rogues(router, namespace):
-    """Start misbehaving workers (tests/rogue_worker.py): ``rogues(id, behaviour)``."""
-    started: list[subprocess.Popen] = []
-
-    def start(worker_id: str | None, behaviour: str) -> subprocess.Popen:
-        """A rogue worker ``worker_id``; None: a wildcard queryable announcing nothing, whose
-        session id is then the process's ``zid``."""
-        command = ["-m", "tests.rogue_worker", "--connect", router, "--namespace", namespace]
-        command += ["--wildcard"] if worker_id is None else ["--id", worker_id]
-        started.append(
-            subprocess.Popen(
-                [sys.executable, *command, "--behaviour", behaviour],
-                stdout=subprocess.DEVNULL if worker_id else subprocess.PIPE,
-                stderr=subprocess.DEVNULL,
-                text=True,
-            )
-        )
-        if worker_id is None:
-            started[-1].zid = started[-1].stdout.readline().strip()
-            assert started[-1].zid, "the wildcard rogue did not start"
-        return started[-1]
-
-    yield start
-    stop_processes(started)
 
 
 def strict_json(text: str):
@@ -87,18 +57,21 @@ def test_lying_and_nan_workers_are_quarantined_and_the_run_equals_in_process(
             strict_json(line)
 
 
-def test_silent_worker_is_dropped_after_its_first_timeout(
+def test_silent_worker_stalls_no_generation_and_is_dropped_at_its_first_timeout(
     tmp_path, router, namespace, workers, session, rogues
 ):
     workers(1)
     rogues("silent", "silent")
     wait_for_workers(session, namespace, 2)
-    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "4", "--json")
-    run(tmp_path, "local", "--in-process")
+    longer = ("--generations", "40")  # the run outlasts the timeout
+    proc = run(
+        tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "2", "--json", *longer
+    )
+    run(tmp_path, "local", "--in-process", *longer)
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
-    assert proc.stderr.count("worker silent quarantined for this run: no reply within 4 s") == 1
+    assert proc.stderr.count("worker silent quarantined for this run: no reply within 2 s") == 1
     times = [json.loads(line)["wall_time"] for line in proc.stdout.splitlines()]
-    assert times[0] >= 4 and max(times[1:]) < 2, times  # one stall, then normal generations
+    assert max(times) < 2, times  # its candidates went to the other worker: no generation waited 2 s
 
 
 def test_bogus_tokens_do_not_abort_a_run(tmp_path, router, namespace, workers, session):
