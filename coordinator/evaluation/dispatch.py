@@ -397,7 +397,7 @@ class ZenohEvaluator:
                 else:
                     q = self._queries.get(qid)
                     first = kind == "ok" and q is not None and not q.answered
-                    left -= self._reply_event(kind, qid, data, requeue, pending, rule_sets, seeds)
+                    left -= self._reply_event(kind, qid, data, requeue, rule_sets, seeds)
                     if first and q.answered:
                         self._timed(q)
                     self._retire_overtaken()
@@ -539,7 +539,7 @@ class ZenohEvaluator:
         if worker is not None:
             worker.inflight.discard(q.qid)
 
-    def _reply_event(self, kind, qid, data, requeue, pending, rule_sets, seeds) -> int:
+    def _reply_event(self, kind, qid, data, requeue, rule_sets, seeds) -> int:
         """Take in one reply event of query ``qid``; returns the number of tasks it finished."""
         q = self._queries.get(qid)
         if q is None:
