@@ -360,22 +360,15 @@ class ZenohEvaluator:
                 trusted = self.table.trusted()
                 left -= self._settle(pending, self._not_slow(trusted), rule_sets, seeds)
                 self._dispatch(pending, trusted, rule_sets, seeds, len(tasks))
-                if unchecked and (new := [c for t in unchecked if (c := self._twin(t, len(tasks) == 1))]):
+                new = [c for t in unchecked if (c := self._twin(t, len(tasks) == 1))]
+                if not new and speculate and not pending and self._idle(trusted):
+                    new = [guess] if (guess := self._kept_so_far(tasks, twins)) else []
+                if new:
                     unchecked = [t for t in unchecked if t.index not in {c.index for c in new}]
                     twins += new
                     pending.extend(new)
                     left += len(new)
                     continue  # send them (or run them here) now, not after the next event
-                if (
-                    speculate
-                    and not pending
-                    and self._idle(trusted)
-                    and (guess := self._kept_so_far(tasks, twins))
-                ):
-                    twins.append(guess)
-                    pending.append(guess)
-                    left += 1
-                    continue
                 # what is still pending waits for busy workers: overdue queries go to idle ones
                 waiting = len(pending)
                 wait = self._resend_overdue(pending, trusted)
