@@ -485,3 +485,52 @@ def test_a_laser_mounted_turned_is_placed_from_tf_static(router, namespace, robo
     wait_for_workers(session, namespace, 2)
     aligned = evaluate(session, namespace, robot + "a", request(300))
     assert abs(aligned.distance - want.distance) > 1e-3 or aligned.steps != want.steps
+
+
+def test_a_robot_run_outlives_a_stopped_robot_bad_bytes_and_operator_stops(
+    tmp_path, router, namespace, robot, session, procs
+):
+    """A 5 s SIGSTOP of the robot, a 1 s burst of bad bytes on scan and odom, three robot-stops
+    (each then made ready): the run finishes, every trial a robot trial, as the simulator's run."""
+    sim, _ = start_chain(procs, router, namespace, robot, worker=("--stale", "0.5"))
+    wait_for_workers(session, namespace, 1)
+    config = tmp_path / "short.toml"
+    config.write_text("[trial]\nmax_steps = 600\n")
+    args = ("--algorithm", "mich1", "--maze", "corridor", "--generations", "24", "--config", config)
+    run = tmp_path / "robot"
+    coordinator = spawn(
+        "evolve", *args, "--evaluate-on", "robot", "--connect", router, "--namespace", namespace, "--out", run
+    )
+    procs.append(coordinator)
+    net = ("--connect", router, "--namespace", namespace)
+    deadline = time.monotonic() + 60
+    while not (run / "generations.jsonl").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sim.send_signal(signal.SIGSTOP)
+    time.sleep(5)
+    sim.send_signal(signal.SIGCONT)
+    time.sleep(1)
+    burst = time.monotonic() + 1
+    while time.monotonic() < burst:
+        session.put(f"{robot}/scan", b"\x00\x01\x00\x00garbage")
+        session.put(f"{robot}/odom", b"\x00\x01\x00\x00garbage")
+        time.sleep(0.01)
+    for _ in range(3):
+        time.sleep(0.7)
+        animat("robot-stop", robot, *net)
+        time.sleep(0.3)
+        animat("robot-ready", robot, *net)
+    _, err = coordinator.communicate(timeout=120)
+    assert coordinator.returncode == 0, err
+    animat("evolve", *args, "--in-process", "--quiet", "--out", tmp_path / "sim")
+    robot_gens, sim_gens = (
+        [json.loads(line) for line in (tmp_path / d / "generations.jsonl").read_text().splitlines()]
+        for d in ("robot", "sim")
+    )
+    assert [g["evaluated_by"] for g in robot_gens] == [{robot: 1}] * 24, err
+    served = info(session, namespace, robot)
+    assert served["evaluations"] == 24 and served["requests"] >= 24 + 2  # trials failed and were redone
+    assert "quarantined" not in err and "in-process" not in err
+    assert [g["best_steps"] for g in robot_gens] == [g["best_steps"] for g in sim_gens]
+    want = [g["best_distance"] for g in sim_gens]
+    assert [g["best_distance"] for g in robot_gens] == pytest.approx(want, abs=1e-6)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from coordinator.evaluation.evaluate import TrialSpec
-from coordinator.evaluation.verify import IN_PROCESS, Verifier, plausibility_error, verification_sample
+from coordinator.evaluation.evaluate import IN_PROCESS, TrialSpec
+from coordinator.evaluation.verify import Verifier, plausibility_error, verification_sample
 from coordinator.evaluation.workers import WorkerTable
 from coordinator.runs.rundir import RunDirectory
 from shared.fuzzy import FuzzySystem

@@ -34,7 +34,11 @@ Every result is checked for plausibility, and a sample is re-evaluated on
 another worker or in this process (``coordinator.evaluation.verify``): a worker
 whose result differs is quarantined and its results of the generation are
 redone elsewhere. A candidate that failed on every trusted worker is evaluated
-in this process; only if that fails too does the run fail. Trajectories are
+in this process; only if that fails too does the run fail. Robots are not
+simulators: a robot run's trial is never evaluated here. A robot's glitch (stale
+or bad data, an operator's stop, a failed reset: a retryable reply) or its silence
+past the query's timeout rests the robot and sends the trial again, to it or
+another robot; it is no fault. Trajectories are
 asked for only where the run keeps them: by the re-evaluation of the kept
 results, and from robots (whose trials cannot be repeated).
 
@@ -58,10 +62,9 @@ from functools import partial
 import numpy as np
 import zenoh
 
-from coordinator.evaluation.evaluate import InProcessEvaluator, Interrupted, TrialSpec
+from coordinator.evaluation.evaluate import IN_PROCESS, InProcessEvaluator, Interrupted, TrialSpec
 from coordinator.evaluation.stragglers import Pace
 from coordinator.evaluation.verify import (
-    IN_PROCESS,
     PROBATION,
     VERIFY_SHARE,
     Verifier,
@@ -203,6 +206,8 @@ class ZenohEvaluator:
             namespace, say, self.warn, on_quarantine, quarantined, max_faults, kinds,
             maze=spec.maze, start=spec.start or None,
         )  # fmt: skip
+        self._simulated = kinds is None or "sim" in kinds
+        """Whether the run's trials may be simulated (in this process, if no worker can)."""
         self.verifier = Verifier(spec, self.table, verify_share, probation)
         self.pace = Pace()
         self._here = InProcessEvaluator(spec)
@@ -588,7 +593,13 @@ class ZenohEvaluator:
         return finished
 
     def _timed_out(self, q: _Query, requeue) -> None:
-        """``q`` got no reply by its timeout: its worker is quarantined."""
+        """``q`` got no reply by its timeout: its worker is quarantined; a robot's is rested (a robot
+        is not a simulator: its silence is a glitch of the robot, and its trials wait for it)."""
+        if self.table.kinds.get(q.worker) == "robot":
+            self.warn(f"robot worker {q.worker}: no reply within {q.timeout:g} s: trying again after a rest")
+            self.table.rest(q.worker)
+            requeue(q, None)
+            return
         self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
         self._charged.add(q.qid)
         requeue(q, f"no reply within {q.timeout:g} s")
@@ -618,13 +629,22 @@ class ZenohEvaluator:
         self, pending: deque[_Task], trusted: list[str], rule_sets: np.ndarray, seeds: np.ndarray
     ) -> int:
         """Evaluate here the tasks no trusted worker may take: checks with no other worker, and
-        candidates that failed on every trusted worker (if they fail here too, the run fails)."""
+        candidates that failed on every trusted worker (if they fail here too, the run fails).
+        A robot run's trials are never simulated in their place: one that failed on every robot
+        not quarantined fails the run; while a robot rests it waits."""
+        kinds = self.table.kinds
         orphans = [
             t
             for t in pending
-            if (t.here or t.avoid or t.failures)
-            and not any(t.may_run_on(w, self.table.kinds[w]) for w in trusted)
+            if (t.here or t.avoid or t.failures) and not any(t.may_run_on(w, kinds[w]) for w in trusted)
         ]
+        if not self._simulated:
+            believed = [w for w in self.table.alive if self.table.believed(w)]
+            for t in orphans:
+                if believed and not any(t.may_run_on(w, kinds[w]) for w in believed):
+                    tries = "; ".join(f"{w}: {e}" for w, e, _ in t.failures)
+                    raise EvaluationError(f"candidate {t.index} failed on every robot worker ({tries})")
+            return 0
         for t in orphans:
             pending.remove(t)
             try:

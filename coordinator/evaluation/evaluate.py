@@ -43,7 +43,14 @@ class TrialSpec:
     credit: bool = True
 
 
+IN_PROCESS = "in-process"
+"""Who produced a result evaluated in the coordinator itself (trusted)."""
+
+
 class Evaluator(Protocol):
+    served_by: list[str]
+    """After :meth:`evaluate`: who produced each result (a worker id, or :data:`IN_PROCESS`)."""
+
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]: ...
 
     def close(self) -> None: ...
@@ -54,9 +61,11 @@ class InProcessEvaluator:
 
     def __init__(self, spec: TrialSpec) -> None:
         self.spec = spec
+        self.served_by: list[str] = []
 
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
         s = self.spec
+        self.served_by = [IN_PROCESS] * len(rule_sets)
         return run_trials(
             rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy,
             max_steps=s.max_steps, credit=s.credit, blame_window=s.blame_window,

@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coordinator.evaluation.evaluate import TrialSpec
+from coordinator.evaluation.evaluate import IN_PROCESS, TrialSpec
 from coordinator.evaluation.workers import WorkerTable
 from shared.sim import TrialResult, best_index, is_adequate
 
@@ -27,9 +27,6 @@ VERIFY_SHARE = 0.05
 
 PROBATION = 4
 """Every result of a worker is re-evaluated until this many of its results were confirmed."""
-
-IN_PROCESS = "in-process"
-"""Who produced a result evaluated in the coordinator itself (trusted)."""
 
 _SAMPLE_TAG = 0x76657269
 """Mixed into the sample's seed, so it never equals a trial's noise stream."""

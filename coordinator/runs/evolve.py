@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -62,8 +63,10 @@ def generation_record(
     adequate: bool,
     wall_time: float,
     elapsed: float,
+    served_by: list[str],
 ) -> dict:
-    """One line of generations.jsonl. Fitness is D in m; times in s."""
+    """One line of generations.jsonl. Fitness is D in m; times in s; ``evaluated_by``: how many of
+    the generation's results each worker (or ``in-process``) gave."""
     fitness = [r.fitness for r in results]
     best = best_index(results)
     return {
@@ -80,6 +83,7 @@ def generation_record(
         "adequate": adequate,
         "wall_time": wall_time,
         "elapsed": elapsed,
+        "evaluated_by": dict(sorted(Counter(served_by).items())),
     }
 
 
@@ -141,8 +145,9 @@ def evolve(
             for r in results
         ]
         record = generation_record(
-            generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"]
-        )
+            generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"],
+            evaluator.served_by,
+        )  # fmt: skip
         best = best_index(results)
         meta = {"generation": generation, "algorithm": settings.algorithm, "maze": config.maze.name}
         run_dir.save_rule_set(f"generations/{generation:04d}", candidates[best], results[best], **meta)
