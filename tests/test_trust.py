@@ -57,6 +57,26 @@ def test_lying_and_nan_workers_are_quarantined_and_the_run_equals_in_process(
             strict_json(line)
 
 
+def test_liars_that_lie_rarely_only_on_good_candidates_or_only_later_change_nothing(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    """Every result is re-evaluated on another worker: whatever their ids sort as, the run beside
+    these liars is the run in this process, and each liar that lied is caught."""
+    workers(1)
+    rogues("a-inflate", "inflate", "--share", "0.1")  # 10 % of its results, D × 1.05
+    rogues("a-sabotage", "sabotage", "--above", "3.0")  # halves D of good candidates only
+    rogues("z-turncoat", "lie", "--after", "30")  # honest for 30 results, then fitness × 1.5
+    wait_for_workers(session, namespace, 4)
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    for name in ("best.json", "generations/0003.json"):
+        zenoh_doc, local_doc = (strict_json((tmp_path / d / name).read_text()) for d in ("zenoh", "local"))
+        assert zenoh_doc["trial"] == local_doc["trial"]
+    quarantined = {strict_json(line)["worker"] for line in (tmp_path / "zenoh/quarantine.jsonl").open()}
+    assert quarantined == {"a-inflate", "a-sabotage", "z-turncoat"}, proc.stderr
+
+
 def test_silent_worker_stalls_no_generation_and_is_dropped_at_its_first_timeout(
     tmp_path, router, namespace, workers, session, rogues
 ):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from coordinator.evaluation.evaluate import IN_PROCESS, TrialSpec
-from coordinator.evaluation.verify import Verifier, plausibility_error, verification_sample
+from coordinator.evaluation.verify import Verifier, plausibility_error
 from coordinator.evaluation.workers import WorkerTable
 from coordinator.runs.rundir import RunDirectory
 from shared.fuzzy import FuzzySystem
@@ -38,26 +38,53 @@ def table_of(*worker_ids: str) -> tuple[WorkerTable, list[str]]:
     return table, said
 
 
-def test_the_sample_holds_the_best_and_a_seeded_share(results):
-    seeds = np.arange(100, 140)
-    sample = verification_sample(results, seeds, SPEC, 0.05, set())
+def test_by_default_every_result_of_a_worker_is_re_evaluated(results):
+    pool, _ = table_of("a", "b")
+    verifier = Verifier(SPEC, pool)
+    by = ["a"] * 20 + ["b"] * 20
+    assert verifier.begin(40) == set(range(40))
+    assert [i for i, _ in verifier.to_check(results, by, set())] == list(range(40))
+
+
+def test_a_smaller_share_is_the_kept_results_and_a_draw_no_request_foretells(results):
+    pool, _ = table_of("a")
+    by = ["a"] * 40
     best = max(range(40), key=lambda i: results[i].fitness)
-    assert best in sample and 2 <= len(sample) <= 3  # the best and ceil(5 % of 40) = 2 at random
-    assert sample == verification_sample(results, seeds, SPEC, 0.05, set())
-    others = [verification_sample(results, seeds + k, SPEC, 0.05, set()) for k in range(1, 6)]
-    assert any(s != sample for s in others)  # another generation, another sample
-    assert len(verification_sample(results, seeds, SPEC, 0.5, {0, 1})) >= 20
+    samples = []
+    for rng in (np.random.default_rng(1), np.random.default_rng(1), None, None):
+        verifier = Verifier(SPEC, pool, share=0.05, probation=0, rng=rng)
+        drawn = verifier.begin(40)
+        sample = {i for i, _ in verifier.to_check(results, by, set())}
+        assert len(drawn) == 2 and sample == drawn | {best}  # ceil(5 % of 40) at random, and the best
+        assert dict(verifier.to_check(results, by, set()))[best] is True  # its trajectory is fetched
+        samples.append(drawn)
+    assert samples[0] == samples[1]  # a seeded generator draws the same share
+    others = [Verifier(SPEC, pool, share=0.05).begin(40) for _ in range(8)]
+    assert any(d != samples[0] for d in others)  # by default, the operating system's entropy
+
+
+def test_trusted_workers_results_are_only_fetched_for_their_trajectories(results):
+    pool, _ = table_of("local-0", "local-1")
+    verifier = Verifier(SPEC, pool, trust=True)
+    assert verifier.begin(40) == set() and verifier.begin(1) == set()
+    by = ["local-0"] * 20 + ["local-1"] * 20
+    best = max(range(40), key=lambda i: results[i].fitness)
+    assert verifier.to_check(results, by, set()) == [(best, True)]  # fetched, not re-checked
+    fetched = list(results)
+    fetched[best] = dataclasses.replace(results[best], trajectory=np.zeros((5, 3)))
+    assert verifier.to_check(fetched, by, set()) == []
 
 
 def test_a_new_worker_is_on_probation_until_confirmed(results):
     pool, _ = table_of("a", "b")
     verifier = Verifier(SPEC, pool, share=0.0, probation=4)
+    verifier.begin(40)
     by = ["a"] * 20 + ["b"] * 20
-    first = {i for i, _ in verifier.to_check(results, by, np.arange(40), set())}
+    first = {i for i, _ in verifier.to_check(results, by, set())}
     assert len(first & set(range(20))) >= 4 and len(first & set(range(20, 40))) >= 4
     for _ in range(4):
         pool.confirm("a")
-    later = {i for i, _ in verifier.to_check(results, by, np.arange(40), set())}
+    later = {i for i, _ in verifier.to_check(results, by, set())}
     assert len(later & set(range(20))) <= 1  # at most a's best, if it is the generation's
 
 
@@ -140,11 +167,11 @@ def test_credit_a_run_did_not_ask_for_is_implausible(results):
     assert plausibility_error(bare, SPEC, 20) == "progress must be 20 finite numbers"
 
 
-def test_the_checks_known_before_the_results_are_the_random_share_and_a_lone_candidate(results):
+def test_the_checks_known_before_the_results_are_the_drawn_share_and_a_lone_candidate(results):
     table, _ = table_of("a", "b")
     verifier = Verifier(SPEC, table, share=0.1)
-    seeds = np.arange(40) + 7
-    known = verifier.known_before(40, seeds)
-    assert len(known) == 4 and known <= verification_sample(results, seeds, SPEC, 0.1, set())
-    assert verifier.known_before(1, seeds[:1]) == {0}
-    assert Verifier(SPEC, table, share=0.0).known_before(40, seeds) == set()
+    known = verifier.begin(40)
+    assert len(known) == 4
+    assert known <= {i for i, _ in verifier.to_check(results, ["a"] * 40, set())}
+    assert verifier.begin(1) == {0}
+    assert Verifier(SPEC, table, share=0.0).begin(40) == set()

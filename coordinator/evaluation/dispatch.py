@@ -52,6 +52,7 @@ from __future__ import annotations
 import itertools
 import math
 import queue
+import random
 import sys
 import time
 from collections import deque
@@ -154,11 +155,12 @@ class ZenohEvaluator:
 
     kinds: the worker kinds it sends work to (None: every kind). Seconds per query: ``timeout``
     for every kind, else ``timeouts[kind]``, else :func:`default_timeout`. verify_share: the
-    random share of results re-evaluated (besides the kept ones and those of workers on
-    probation); on_quarantine(worker, reason) records a quarantine; quarantined: the workers a
-    resumed run had already quarantined; say: notices, warn: what the user must see even when
-    notices are off (quarantines, doubled ids). After :meth:`evaluate`, ``served_by[i]`` is who
-    produced candidate i's result: a worker id, or ``in-process``.
+    share of results re-evaluated on another worker (besides the kept ones and those of workers on
+    probation; default all); trust_workers: the workers are this coordinator's own (its local
+    workers), trusted as this process is; on_quarantine(worker, reason) records a quarantine;
+    quarantined: the workers a resumed run had already quarantined; say: notices, warn: what the
+    user must see even when notices are off (quarantines, doubled ids). After :meth:`evaluate`,
+    ``served_by[i]`` is who produced candidate i's result: a worker id, or ``in-process``.
     """
 
     def __init__(
@@ -183,6 +185,7 @@ class ZenohEvaluator:
         waiting: str | None = None,
         kinds: frozenset[str] | None = None,
         timeouts: dict[str, float] | None = None,
+        trust_workers: bool = False,
     ) -> None:
         self.session = session
         self.spec = spec
@@ -208,7 +211,8 @@ class ZenohEvaluator:
         )  # fmt: skip
         self._simulated = kinds is None or "sim" in kinds
         """Whether the run's trials may be simulated (in this process, if no worker can)."""
-        self.verifier = Verifier(spec, self.table, verify_share, probation)
+        self.verifier = Verifier(spec, self.table, verify_share, probation, trust=trust_workers)
+        self._order = random.Random()  # OS-seeded: which worker gets (and so re-checks) what
         self.pace = Pace()
         self._here = InProcessEvaluator(spec)
         self._encoder = RequestEncoder(
@@ -287,20 +291,19 @@ class ZenohEvaluator:
         The checks known before any result (the random share; a lone candidate, Mich1's, which
         is the generation's best) are sent as soon as their candidate is, and run beside them.
         """
-        tasks = [_Task(i) for i in range(len(rule_sets))]
-        early = self._run(
-            tasks, rule_sets, seeds, self.verifier.known_before(len(tasks), seeds), speculate=True
-        )
+        lone = len(rule_sets) == 1 and self.verifier.trust  # kept, so its trajectory is wanted
+        tasks = [_Task(i, trajectory=lone) for i in range(len(rule_sets))]
+        early = self._run(tasks, rule_sets, seeds, self.verifier.begin(len(tasks)), speculate=True)
         results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
         by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
         checked: set[int] = set()
-        while todo := self.verifier.to_check(results, by, seeds, checked):
+        while todo := self.verifier.to_check(results, by, checked):
             ready = {}  # checks by another worker than the original's, those with trajectories first
             for t in sorted(early, key=lambda t: len(t.result.trajectory)):
-                if t.by != by[t.index]:
+                if t.by != by[t.index] or self.verifier.trust:
                     ready[t.index] = t
             early = []
-            checks = [ready.get(i) or _Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
+            checks = [ready.get(i) or self._check(i, by[i], keep) for i, keep in todo]
             self._run([c for c in checks if c.result is None], rule_sets, seeds)
             wrong: set[str] = set()
             for c in checks:
@@ -423,9 +426,16 @@ class ZenohEvaluator:
             return None
         checked = {c.index for c in twins if c.trajectory}
         for k in sorted(kept_indices([t.result for t in done], self.spec)):
-            if done[k].index not in checked:
-                return _Task(done[k].index, avoid=frozenset({done[k].by}), trajectory=True)
+            if done[k].index not in checked and not len(done[k].result.trajectory):
+                return self._check(done[k].index, done[k].by, trajectory=True)
         return None
+
+    def _check(self, index: int, by: str, trajectory: bool) -> _Task:
+        """A re-evaluation of candidate ``index`` (whose result ``by`` gave): on another simulated
+        worker, so that it can match exactly; of a trusted worker's, anywhere (for its trajectory)."""
+        return _Task(
+            index, avoid=frozenset() if self.verifier.trust else frozenset({by}), trajectory=trajectory
+        )
 
     def _in_flight_elsewhere(self, t: _Task, q: _Query) -> bool:
         """Whether ``t`` of overdue query ``q`` was sent again in a query neither answered nor overdue."""
@@ -689,6 +699,7 @@ class ZenohEvaluator:
         if not pending or not trusted:
             return
         fast = self._not_slow(trusted)
+        self._order.shuffle(fast)  # never by sort order: a liar cannot place itself to check itself
         fair = max(1, math.ceil(n / (self.max_inflight * len(fast))))
         for wid in fast + [w for w in trusted if w not in fast]:
             worker = self.table.alive[wid]

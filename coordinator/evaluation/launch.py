@@ -153,8 +153,9 @@ def add_pool_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=VERIFY_SHARE,
         metavar="F",
-        help="share of results re-evaluated at random to check the workers, besides each generation's "
-        f"best (default {VERIFY_SHARE})",
+        help="share of the results of workers on a zenoh network re-evaluated on another worker to check "
+        f"them, besides each generation's best (default {VERIFY_SHARE:g}: all; less is cheaper, but a lie "
+        "outside the share changes the run until its liar is caught); local workers are trusted",
     )
     routing.add_arguments(p)
     zenoh_config.add_arguments(p)
@@ -230,6 +231,7 @@ class WorkerPool:
             kinds=routing.kinds_for(evaluate_on),
             timeouts=routing.timeouts_from(args),
             verify_share=args.verify_share,
+            trust_workers=not zenoh_config.uses_network(args),  # its own local workers, on its own network
             **options,
         )
 

@@ -1,14 +1,21 @@
-"""Checking workers' trial results: every result for plausibility, a sample by exact re-evaluation.
+"""Checking workers' trial results: every result for plausibility, and by exact re-evaluation.
 
 Simulated trials are deterministic (docs/protocol.md §9): a result re-evaluated
-on another worker or in this process must be identical, field by field. Which
-results are re-evaluated (:func:`verification_sample`): the generation's best
-and its best adequate trial (the ones a run keeps, as best.json, adequate.json
-and generations/NNNN.json), every result of a worker still on probation, and
-a seeded random share of the rest. The sample's seed comes from the trial
-seeds, so it depends only on the run's seed and the generation, and drawing it
-never touches the engine's random generator. A real robot's trials are not
-repeatable, so its results are only checked for plausibility.
+on another worker or in this process must be identical, field by field. By
+default every result a simulated worker gives is re-evaluated on another worker
+(``share`` 1): each can change what the engine does next (Pitt1's roulette wheel
+weighs them all), so only then does a run beside any liar equal ``--in-process``;
+it costs a second trial per candidate. A smaller share re-evaluates
+(:func:`verification_sample`) the generation's best and its best adequate trial
+(the ones a run keeps, as best.json, adequate.json and generations/NNNN.json),
+every result of a worker still on probation, and a random share of the rest: a
+lie outside that sample changes the run until its liar is caught. The share is
+drawn from a generator seeded from the operating system's entropy, never from
+anything in a request, so that no worker can tell which of its results will be
+re-evaluated. Workers the coordinator started itself (``trust``: its local
+workers, on a network of its own) are trusted as this process is: only the kept
+results' trajectories are fetched. A real robot's trials are not repeatable, so
+its results are only checked for plausibility.
 """
 
 from __future__ import annotations
@@ -22,14 +29,11 @@ from coordinator.evaluation.evaluate import IN_PROCESS, TrialSpec
 from coordinator.evaluation.workers import WorkerTable
 from shared.sim import TrialResult, best_index, is_adequate
 
-VERIFY_SHARE = 0.05
-"""Default share of a generation's other results re-evaluated at random."""
+VERIFY_SHARE = 1.0
+"""Default share of a generation's results re-evaluated (besides the kept ones): all of them."""
 
 PROBATION = 4
 """Every result of a worker is re-evaluated until this many of its results were confirmed."""
-
-_SAMPLE_TAG = 0x76657269
-"""Mixed into the sample's seed, so it never equals a trial's noise stream."""
 
 
 def plausibility_error(result: TrialResult, spec: TrialSpec, n_rules: int) -> str | None:
@@ -69,63 +73,80 @@ def kept_indices(results: list[TrialResult], spec: TrialSpec) -> set[int]:
     return kept
 
 
-def random_share(n: int, seeds: np.ndarray, share: float) -> set[int]:
-    """ceil(share × n) distinct indices of n results, drawn from a generator seeded by the first
-    trial seed (so by the run's seed and the generation): known before any result is."""
+def random_share(n: int, share: float, rng: np.random.Generator) -> set[int]:
+    """ceil(share × n) distinct indices of n results, drawn by ``rng``."""
     k = min(n, math.ceil(share * n)) if share > 0 else 0
     if k == n:
-        return set(range(n))  # what drawing all n would give, without seeding a generator
+        return set(range(n))  # what drawing all n would give, without a draw
     if not k:
         return set()
-    rng = np.random.default_rng([_SAMPLE_TAG, int(seeds[0])])
     return {int(i) for i in rng.choice(n, size=k, replace=False)}
 
 
 def verification_sample(
-    results: list[TrialResult], seeds: np.ndarray, spec: TrialSpec, share: float, on_probation: set[int]
+    results: list[TrialResult], spec: TrialSpec, drawn: set[int], on_probation: set[int]
 ) -> set[int]:
-    """Indices of the results to re-evaluate: the kept ones, ``on_probation``, and a random share."""
-    return kept_indices(results, spec) | on_probation | random_share(len(results), seeds, share)
+    """Indices of the results to re-evaluate: the kept ones, ``on_probation``, and ``drawn``."""
+    return kept_indices(results, spec) | on_probation | drawn
 
 
 class Verifier:
     """Chooses a generation's results to re-evaluate and judges the re-evaluations.
 
     Results come with ``by``, who produced each (a worker id or :data:`IN_PROCESS`). Only a
-    simulated worker's results are re-evaluated; this process's are trusted.
+    simulated worker's results are re-evaluated, unless ``trust``; this process's are trusted.
+    rng: draws the random share (default: seeded from the operating system's entropy).
     """
 
     def __init__(
-        self, spec: TrialSpec, table: WorkerTable, share: float = VERIFY_SHARE, probation: int = PROBATION
+        self,
+        spec: TrialSpec,
+        table: WorkerTable,
+        share: float = VERIFY_SHARE,
+        probation: int = PROBATION,
+        trust: bool = False,
+        rng: np.random.Generator | None = None,
     ):
         self.spec = spec
         self.table = table
         self.share = share
         self.probation = probation
+        self.trust = trust
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self._drawn: set[int] = set()
 
-    def known_before(self, n: int, seeds: np.ndarray) -> set[int]:
-        """Indices of n candidates whose results will be re-evaluated whatever they are (if a
-        simulated worker gives them): the random share, and a lone candidate (kept: the best)."""
-        return random_share(n, seeds, self.share) | ({0} if n == 1 else set())
+    def begin(self, n: int) -> set[int]:
+        """Start a generation of n candidates: draw its random share; returns the candidates whose
+        results will be re-evaluated whatever they are (if a simulated worker gives them): the
+        share, and a lone candidate (kept: the best)."""
+        if self.trust:
+            self._drawn = set()
+            return set()
+        self._drawn = random_share(n, self.share, self.rng)
+        return self._drawn | ({0} if n == 1 else set())
 
     def repeatable(self, wid: str) -> bool:
-        """Whether a result of ``wid`` can be checked by re-evaluation (a simulated worker's)."""
-        return wid != IN_PROCESS and self.table.kinds.get(wid) == "sim"
+        """Whether a result of ``wid`` is to be checked by re-evaluation (an untrusted simulated
+        worker's)."""
+        return not self.trust and wid != IN_PROCESS and self.table.kinds.get(wid) == "sim"
 
     def to_check(
-        self, results: list[TrialResult], by: list[str], seeds: np.ndarray, checked: set[int]
+        self, results: list[TrialResult], by: list[str], checked: set[int]
     ) -> list[tuple[int, bool]]:
         """(index, whether to fetch its trajectory) of each result to re-evaluate now.
 
-        Those of :func:`verification_sample` not checked yet, and kept results that still
-        lack their trajectory.
+        Those of :func:`verification_sample` (with the share :meth:`begin` drew) not checked yet,
+        and kept results that still lack their trajectory (with ``trust``, only these).
         """
         kept = kept_indices(results, self.spec)
-        sample = verification_sample(results, seeds, self.spec, self.share, self._on_probation(by))
+        lacking = {i for i in kept if by[i] != IN_PROCESS and not len(results[i].trajectory)}
+        if self.trust:
+            return [(i, True) for i in sorted(lacking)]
+        sample = verification_sample(results, self.spec, self._drawn, self._on_probation(by))
         return [
             (i, i in kept)
             for i in sorted(sample)
-            if self.repeatable(by[i]) and (i not in checked or (i in kept and not len(results[i].trajectory)))
+            if self.repeatable(by[i]) and (i not in checked or i in lacking)
         ]
 
     def _on_probation(self, by: list[str]) -> set[int]:
