@@ -208,6 +208,7 @@ def _make_evaluator(
         warn=warn,
         quarantined=run_dir.quarantined(),
         on_quarantine=on_quarantine,
+        run_id=run_id_for(run_dir.path.name),
     )
 
 

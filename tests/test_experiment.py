@@ -251,7 +251,7 @@ def test_paper_claims_table_quotes_measures_and_judges_each_claim(tmp_path):
         )
     )
     exp = Experiment.create(tmp_path / "exp", experiment_spec.parse(small, "paper.toml"))
-    run_all(exp, lambda c: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
+    run_all(exp, lambda c, run: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
     write_report(exp.path, figures=False)
     claims = report(exp.path)["claims"]
     assert len(claims) == 12

@@ -1,5 +1,6 @@
 """A pool that a lying, broken or silent worker cannot corrupt or stall: real processes on loopback."""
 
+import itertools
 import json
 import math
 
@@ -11,13 +12,24 @@ from coordinator.evaluation.evaluate import InProcessEvaluator, TrialSpec
 from coordinator.evaluation.publish import RunPublisher
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
-from shared.protocol import PROTOCOL_VERSION
+from shared.protocol import PROTOCOL_VERSION, Request, decode_error, encode_request, eval_key, run_key
 from shared.rules import random_rule_set
 from shared.sim import Robot
 from tests.conftest import wait_for_workers
 from tests.helpers import PITT1, animat, fitness_columns, rest_of_output, spawn
 
 pytestmark = pytest.mark.slow
+
+
+def circling_request(n: int) -> Request:
+    """n rule sets that circle for ever in an open maze, 10^6 steps each: seconds of work apiece."""
+    combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
+    circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
+    open_maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
+    rule_sets = np.stack([circling] * n)
+    return Request(
+        rule_sets, np.arange(n), open_maze, None, Robot(), FuzzySystem(), 1_000_000, trajectories=False
+    )
 
 
 def strict_json(text: str):
@@ -75,6 +87,52 @@ def test_liars_that_lie_rarely_only_on_good_candidates_or_only_later_change_noth
         assert zenoh_doc["trial"] == local_doc["trial"]
     quarantined = {strict_json(line)["worker"] for line in (tmp_path / "zenoh/quarantine.jsonl").open()}
     assert quarantined == {"a-inflate", "a-sabotage", "z-turncoat"}, proc.stderr
+
+
+def test_a_client_flooding_the_workers_with_expensive_requests_neither_stops_nor_changes_a_run(
+    tmp_path, router, namespace, workers, session
+):
+    """12 valid requests of 8 × 10^6 steps at each worker, from a client with no run: the run's queries
+    are served first (the stranger's running request is cut short), no worker is quarantined."""
+    procs = workers(2)
+    long = encode_request(circling_request(8))
+    flood = [
+        session.get(eval_key(namespace, p.args[p.args.index("--id") + 1]), payload=long, timeout=600)
+        for p in procs
+        for _ in range(12)
+    ]
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    assert "quarantined" not in proc.stderr and not (tmp_path / "zenoh/quarantine.jsonl").exists()
+    for first in (flood[0], flood[12]):  # each worker's running stranger's request, cut short
+        (reply,) = list(first)
+        assert decode_error(reply.err.payload.to_bytes())[1] is True
+
+
+def test_a_worker_loaded_by_another_run_is_rested_not_quarantined(
+    tmp_path, router, namespace, workers, session
+):
+    """Another live run keeps both workers busy past this run's 2 s timeout: their status says so, so
+    they rest and the run finishes on them, equal to the run in this process."""
+    procs = workers(2)
+    other = session.liveliness().declare_token(run_key(namespace, "other", "alive"))
+    long = encode_request(circling_request(4))
+    busy = [
+        session.get(
+            eval_key(namespace, p.args[p.args.index("--id") + 1]) + "?run=other", payload=long, timeout=600
+        )
+        for p in procs
+    ]
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "2")
+    run(tmp_path, "local", "--in-process")
+    assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    assert "it is loaded by other clients (running run other's request" in proc.stderr, proc.stderr
+    assert "quarantined for this run" not in proc.stderr
+    for replies in busy:  # the other run's requests were served, not cut short
+        (reply,) = list(replies)
+        assert reply.ok is not None
+    other.undeclare()
 
 
 def test_silent_worker_stalls_no_generation_and_is_dropped_at_its_first_timeout(

@@ -9,7 +9,7 @@ import pytest
 
 from coordinator.evaluation.evaluate import IN_PROCESS, TrialSpec
 from coordinator.evaluation.verify import Verifier, plausibility_error
-from coordinator.evaluation.workers import WorkerTable
+from coordinator.evaluation.workers import WorkerTable, timed_out
 from coordinator.runs.rundir import RunDirectory
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
@@ -175,3 +175,13 @@ def test_the_checks_known_before_the_results_are_the_drawn_share_and_a_lone_cand
     assert known <= {i for i, _ in verifier.to_check(results, ["a"] * 40, set())}
     assert verifier.begin(1) == {0}
     assert Verifier(SPEC, table, share=0.0).begin(40) == set()
+
+
+def test_a_resumed_run_judges_afresh_the_workers_quarantined_for_a_timeout():
+    said: list[str] = []
+    earlier = {"slow": timed_out(30.0), "liar": "its result for a candidate differs from this process's"}
+    table = WorkerTable("ns", said.append, said.append, quarantined=earlier)
+    assert table.quarantined == {"liar": earlier["liar"]}
+    assert said == [
+        "worker slow was quarantined by an earlier session (no reply within 30 s): judging it afresh"
+    ]

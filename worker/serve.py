@@ -6,6 +6,13 @@ arrive on zenoh's callback thread and are queued; the main thread evaluates
 them one by one (CPU-bound: more cores, more worker processes). A malformed
 request gets an error reply naming what is wrong, and the worker goes on.
 
+Runs first, strangers after (docs/protocol.md §3): a query whose selector names a
+live run (``?run=ID``, a run whose liveliness token ``NS/run/ID/alive`` is up) is
+served before any other, and a stranger's request (no run, or one not live)
+running when a run's query arrives is abandoned at its next chunk of steps with
+a retryable reply; so a client flooding the worker with expensive requests
+delays a run by one chunk at most.
+
 Limits: a payload over the size limit is refused on arrival, before it is
 copied; with ``max_queued`` queries waiting, the next gets a retryable "busy"
 reply; a request still running ``max_seconds`` after it arrived (or its own
@@ -25,6 +32,7 @@ import queue
 import threading
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable
 from typing import Protocol
 
@@ -43,6 +51,7 @@ from shared.protocol import (
     encode_reply,
     eval_key,
     info_key,
+    run_key,
 )
 from shared.sim import Abandoned, TrialResult
 
@@ -76,10 +85,12 @@ class Backend(Protocol):
 
 
 class _Abandon:
-    """The check a running request polls: past its deadline, or past the stop's grace."""
+    """The check a running request polls: past its deadline, past the stop's grace, or (``stranger``:
+    of no live run) a live run's query waiting behind it."""
 
-    def __init__(self, worker: Worker, arrived: float, timeout: float) -> None:
+    def __init__(self, worker: Worker, arrived: float, timeout: float, stranger: bool) -> None:
         self.worker, self.deadline, self.timeout = worker, arrived + timeout, timeout
+        self.stranger = stranger
         self.reason = ""
 
     def __call__(self) -> bool:
@@ -88,6 +99,8 @@ class _Abandon:
             self.reason = f"request abandoned: still running {self.timeout:g} s after it arrived"
         elif self.worker.past_grace(now):
             self.reason = "stop"
+        elif self.stranger and self.worker.a_run_waits():
+            self.reason = "run"
         return bool(self.reason)
 
 
@@ -113,8 +126,14 @@ class Worker:
         self.max_queued = max_queued
         self.max_seconds = max_seconds
         self.stats = {"requests": 0, "evaluations": 0, "errors": 0, "busy": False, "started": time.time()}
+        self.serving: str | None = None
+        """The run whose request is running ('' for a stranger's), None if none is."""
         self._lock = threading.Lock()  # stats are counted on zenoh's threads and the main thread
-        self._queries: queue.Queue = queue.Queue()
+        self._arrived = threading.Condition(self._lock)
+        self._waiting: dict[bool, deque] = {True: deque(), False: deque()}
+        """Queries waiting: (arrival, size, query, run), those of live runs under True."""
+        self._runs: set[str] = set()
+        """Ids of the live runs (their liveliness tokens are up)."""
         self._queued_bytes = 0
         self._stop: threading.Event | None = None
         self._stopped_at: float | None = None
@@ -126,9 +145,31 @@ class Worker:
 
     def _reply_info(self, query: zenoh.Query) -> None:
         with query:
-            doc = {**self.info.__dict__, **self.stats, "queued": self._queries.qsize()}
+            with self._lock:
+                waiting = {own: [q[3] for q in w] for own, w in self._waiting.items()}
+            doc = {
+                **self.info.__dict__,
+                **self.stats,
+                "queued": len(waiting[True]) + len(waiting[False]),
+                "serving": self.serving,
+                "waiting_runs": sorted(set(waiting[True])),
+                "waiting_strangers": len(waiting[False]),
+            }
             doc.update(self.backend.status())
             query.reply(query.key_expr, msgpack.packb(doc))
+
+    def a_run_waits(self) -> bool:
+        """Whether a live run's query is waiting."""
+        return bool(self._waiting[True])
+
+    def _on_run(self, sample: zenoh.Sample) -> None:
+        """A run's liveliness token came or went (``NS/run/ID/alive``)."""
+        run = str(sample.key_expr).split("/")[-2]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._runs.add(run)
+            else:
+                self._runs.discard(run)
 
     def _arrive(self, query: zenoh.Query) -> None:
         """On zenoh's thread: refuse at once what is oversize or finds the queue full, else queue it."""
@@ -140,24 +181,29 @@ class Worker:
             with query:
                 query.reply_err(encode_error(str(exc)))
             return
+        run = query.parameters.get("run") or ""
         with self._lock:
-            waiting = self._queries.qsize()
+            waiting = len(self._waiting[True]) + len(self._waiting[False])
             full = waiting >= self.max_queued or self._queued_bytes + size > MAX_QUEUED_BYTES
             if not full:
                 self._queued_bytes += size
-                self._queries.put((time.monotonic(), size, query))
+                self._waiting[run in self._runs].append((time.monotonic(), size, query, run))
+                self._arrived.notify()
         if full:
             self._count(requests=1)
             busy = f"worker {self.info.worker_id} is busy ({waiting} queries waiting)"
             with query:
                 query.reply_err(encode_error(busy, retry=True))
 
-    def _next(self, timeout: float) -> tuple[float, zenoh.Query]:
-        """The next waiting query and its arrival time; queue.Empty after ``timeout`` s."""
-        arrived, size, query = self._queries.get(timeout=timeout)
-        with self._lock:
+    def _next(self, timeout: float) -> tuple[float, zenoh.Query, str]:
+        """The next waiting query (a live run's first), its arrival time and its run ('' if none);
+        queue.Empty after ``timeout`` s."""
+        with self._arrived:
+            if not self._arrived.wait_for(lambda: self._waiting[True] or self._waiting[False], timeout):
+                raise queue.Empty
+            arrived, size, query, run = (self._waiting[True] or self._waiting[False]).popleft()
             self._queued_bytes -= size
-        return arrived, query
+        return arrived, query, run
 
     def stopped_at(self) -> float | None:
         """When this worker first saw its stop (monotonic s), or None while it runs."""
@@ -175,13 +221,17 @@ class Worker:
         with query:
             query.reply_err(encode_error(f"worker {self.info.worker_id} is shutting down", retry=True))
 
-    def handle(self, query: zenoh.Query, arrived: float) -> None:
-        """Answer one evaluation query: a reply, or an error reply saying what is wrong."""
+    def handle(self, query: zenoh.Query, arrived: float, run: str = "") -> None:
+        """Answer one evaluation query of ``run`` ('' for none): a reply, or an error reply saying
+        what is wrong."""
         with query:
             self._count(requests=1)
             self.stats["busy"] = True
+            with self._lock:
+                stranger = run not in self._runs
+            self.serving = "" if stranger else run
             started = time.perf_counter()
-            abandon = _Abandon(self, arrived, self.max_seconds)
+            abandon = _Abandon(self, arrived, self.max_seconds, stranger)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 req = self._decoder.decode(payload)
@@ -191,7 +241,7 @@ class Worker:
                         f"{self.info.capacity}"
                     )
                 if req.timeout is not None and req.timeout < abandon.timeout:
-                    abandon = _Abandon(self, arrived, req.timeout)
+                    abandon = _Abandon(self, arrived, req.timeout, stranger)
                 outcomes = self.backend.evaluate(req, abandon)
             except Retryable as exc:
                 query.reply_err(encode_error(str(exc), retry=True))
@@ -199,6 +249,10 @@ class Worker:
             except Abandoned:
                 if abandon.reason == "stop":
                     self.refuse(query)
+                    return
+                if abandon.reason == "run":
+                    busy = f"worker {self.info.worker_id} is serving a run first: try again later"
+                    query.reply_err(encode_error(busy, retry=True))
                     return
                 self._count(errors=1)
                 query.reply_err(encode_error(abandon.reason))
@@ -214,6 +268,7 @@ class Worker:
                 return
             finally:
                 self.stats["busy"] = False
+                self.serving = None
             self._count(evaluations=sum(not isinstance(o, str) for o in outcomes))
             reply = encode_reply(req.request_id, self.info.worker_id, outcomes, time.perf_counter() - started)
             query.reply(query.key_expr, reply)
@@ -230,6 +285,9 @@ class Worker:
             if reply.ok is not None:
                 other = WorkerInfo.from_alive_key(ns, str(reply.ok.key_expr))
                 raise ValueError(f"worker id {wid!r} is already in use in namespace {ns!r} (on {other.host})")
+        runs = self.session.liveliness().declare_subscriber(
+            run_key(ns, "*", "alive"), self._on_run, history=True
+        )
         evaluations = self.session.declare_queryable(eval_key(ns, wid), self._arrive)
         status = self.session.declare_queryable(info_key(ns, wid), self._reply_info)
         token = self.session.liveliness().declare_token(alive_key(ns, self.info))
@@ -240,13 +298,13 @@ class Worker:
             while True:
                 stopped = self.stopped_at()
                 try:
-                    arrived, query = self._next(timeout=0.1 if stopped is None else 0)
+                    arrived, query, run = self._next(timeout=0.1 if stopped is None else 0)
                 except queue.Empty:
                     if stopped is not None:
                         break
                     continue
                 if stopped is None or (arrived < stopped and not self.past_grace(time.monotonic())):
-                    self.handle(query, arrived)
+                    self.handle(query, arrived, run)
                 else:
                     self.refuse(query)
         finally:
@@ -258,3 +316,4 @@ class Worker:
                 except queue.Empty:
                     break
             status.undeclare()
+            runs.undeclare()

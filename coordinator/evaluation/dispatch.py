@@ -60,6 +60,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
+import msgpack
 import numpy as np
 import zenoh
 
@@ -72,7 +73,7 @@ from coordinator.evaluation.verify import (
     kept_indices,
     plausibility_error,
 )
-from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
+from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable, timed_out
 from shared import zenoh_config
 from shared.protocol import (
     ProtocolError,
@@ -81,8 +82,12 @@ from shared.protocol import (
     decode_error,
     decode_reply,
     eval_key,
+    info_key,
 )
 from shared.sim import TrialResult
+
+STATUS_WAIT = 5.0
+"""s a timed-out worker has to answer a status query before it is judged at fault without one."""
 
 
 class EvaluationError(RuntimeError):
@@ -186,9 +191,12 @@ class ZenohEvaluator:
         kinds: frozenset[str] | None = None,
         timeouts: dict[str, float] | None = None,
         trust_workers: bool = False,
+        run_id: str | None = None,
     ) -> None:
         self.session = session
         self.spec = spec
+        self.run_id = run_id
+        self._selector = f"?run={run_id}" if run_id else ""  # workers serve live runs first
         self.namespace = namespace
         self.max_inflight = max_inflight
         self.batch_size = batch_size
@@ -224,6 +232,8 @@ class ZenohEvaluator:
         self._ids = itertools.count()
         self._charged: set[int] = set()
         self._overtaken: dict[int, _Query] = {}
+        self._judging: dict[int, _Query] = {}
+        """Timed-out queries whose worker's status is awaited (``_judge_timeout``)."""
         self._said_waiting = -math.inf
         self._alive = session.liveliness().declare_subscriber(
             alive_pattern(namespace), self._on_alive, history=True
@@ -280,6 +290,8 @@ class ZenohEvaluator:
                 return
             if event[0] == "alive":
                 self._worker_event(event[1], event[2], lambda q, e: None)
+            elif event[0] == "status":
+                self._status_event(event[1], event[2])
 
     # -- evaluation -----------------------------------------------------------------------------
 
@@ -393,6 +405,8 @@ class ZenohEvaluator:
                     continue
                 if kind == "alive":
                     self._worker_event(qid, data, requeue)
+                elif kind == "status":
+                    self._status_event(qid, data)
                 elif qid in self._overtaken:
                     self._overtaken_event(kind, qid, data)
                 else:
@@ -477,7 +491,7 @@ class ZenohEvaluator:
             del self._overtaken[qid]
         elif kind == "err" and data[0] == b"Timeout":
             del self._overtaken[qid]
-            self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+            self._judge_timeout(q)
 
     def _resend_overdue(self, pending: deque[_Task], trusted: list[str]) -> float:
         """Put back in ``pending`` (just dispatched: what is left waits for busy workers) the
@@ -603,16 +617,66 @@ class ZenohEvaluator:
         return finished
 
     def _timed_out(self, q: _Query, requeue) -> None:
-        """``q`` got no reply by its timeout: its worker is quarantined; a robot's is rested (a robot
-        is not a simulator: its silence is a glitch of the robot, and its trials wait for it)."""
+        """``q`` got no reply by its timeout: its candidates go elsewhere and its worker is judged
+        (:meth:`_judge_timeout`); a robot's is rested (a robot is not a simulator: its silence is a
+        glitch of the robot, and its trials wait for it)."""
         if self.table.kinds.get(q.worker) == "robot":
-            self.warn(f"robot worker {q.worker}: no reply within {q.timeout:g} s: trying again after a rest")
+            self.warn(f"robot worker {q.worker}: {timed_out(q.timeout)}: trying again after a rest")
             self.table.rest(q.worker)
             requeue(q, None)
             return
-        self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
         self._charged.add(q.qid)
-        requeue(q, f"no reply within {q.timeout:g} s")
+        requeue(q, timed_out(q.timeout))
+        self._judge_timeout(q)
+
+    def _judge_timeout(self, q: _Query) -> None:
+        """Ask the worker of timed-out query ``q`` what it is doing before holding the silence against
+        it; it gets no work until the answer (``_status_event``) or :data:`STATUS_WAIT` s."""
+        self.table.rest(q.worker, STATUS_WAIT)
+        self._judging[q.qid] = q
+
+        def status(r: zenoh.Reply) -> None:
+            self._events.put(("status", q.qid, r.ok.payload.to_bytes() if r.ok is not None else None))
+
+        def done() -> None:
+            self._events.put(("status", q.qid, None))
+
+        self.session.get(
+            info_key(self.namespace, q.worker), zenoh.handlers.Callback(status, done), timeout=STATUS_WAIT
+        )
+
+    def _status_event(self, qid: int, payload: bytes | None) -> None:
+        """The judgement of timed-out query ``qid``'s worker, from its status (None: it gave none).
+
+        Busy with other clients' work (another run's, or a stranger's: its status says so), it was
+        loaded, not at fault: rested and found slow. Idle, or still on this run's query past its
+        timeout, or with no status at all, it is at fault: quarantined.
+        """
+        q = self._judging.pop(qid, None)
+        if q is None:
+            return  # judged already (a status, then the query's end)
+        reason = timed_out(q.timeout)
+        try:
+            doc = msgpack.unpackb(payload) if payload is not None else None
+            serving, others = (
+                doc["serving"],
+                doc["waiting_strangers"] + len([r for r in doc["waiting_runs"] if r != self.run_id]),
+            )
+        except (ValueError, TypeError, KeyError, msgpack.UnpackException):
+            doc = None
+        if doc is None:
+            self.table.quarantine(q.worker, f"{reason}, nor any status within {STATUS_WAIT:g} s")
+        elif (serving is not None and serving != (self.run_id or "")) or others:
+            whose = "a stranger's" if serving == "" else f"run {serving}'s" if serving else "no"
+            self.warn(
+                f"worker {q.worker}: {reason}: it is loaded by other clients (running {whose} request, "
+                f"{others} of others' waiting): resting it, not quarantined"
+            )
+            self.table.rest(q.worker)
+            self.pace.mark_slow(q.worker, time.monotonic())
+        else:
+            doing = "still running this run's query" if serving is not None else "idle"
+            self.table.quarantine(q.worker, f"{reason}, and its status says it is {doing}")
 
     def _fault(self, q: _Query, kind: str, message: str, requeue) -> None:
         """Charge ``q``'s worker a fault now (not again when others evaluate its candidates)."""
@@ -749,7 +813,7 @@ class ZenohEvaluator:
         worker.inflight.add(qid)
         reply, done = self._on_reply(qid)
         self.session.get(
-            eval_key(self.namespace, wid),
+            eval_key(self.namespace, wid) + self._selector,
             zenoh.handlers.Callback(reply, done),
             payload=payload,
             timeout=timeout,

@@ -30,7 +30,7 @@ from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import Interrupted, TrialSpec
 from coordinator.results.saved import SavedRuleSet, load_saved
 from coordinator.runs.rundir import RunDirectory
-from shared.protocol import alive_pattern
+from shared.protocol import alive_pattern, run_id_for
 from shared.sim import TrialResult
 
 
@@ -184,6 +184,7 @@ def start_validator(
         stop=lambda: stop() or (validator is not None and validator.abandoned),
         say=prefixed,
         waiting=f"no {kind} worker alive on {alive_pattern(namespace)}: waiting for one (the run goes on)",
+        run_id=run_id_for(run_dir.path.name),
     )
     validator = Validator(run_dir, evaluator, every, say)
     return validator

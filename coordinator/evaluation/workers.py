@@ -40,6 +40,13 @@ MAX_FAULTS = 3
 NO_REPLY = "no reply"
 """The fault kind forgiven when the worker leaves."""
 
+_TIMED_OUT = "no reply within "
+
+
+def timed_out(seconds: float) -> str:
+    """The quarantine reason of a worker that gave no reply to a query within its ``seconds``."""
+    return f"{_TIMED_OUT}{seconds:g} s"
+
 
 @dataclass
 class Worker:
@@ -87,7 +94,12 @@ class WorkerTable:
         self.on_quarantine = on_quarantine
         self.max_faults = max_faults
         self.alive: dict[str, Worker] = {}
-        self.quarantined: dict[str, str] = dict(quarantined or {})
+        self.quarantined: dict[str, str] = {}
+        for wid, reason in sorted((quarantined or {}).items()):
+            if reason.startswith(_TIMED_OUT):  # a judgement of its load then, not of the worker
+                say(f"worker {wid} was quarantined by an earlier session ({reason}): judging it afresh")
+            else:
+                self.quarantined[wid] = reason
         self.faults: dict[str, list[tuple[str, str]]] = {}
         self.confirmed: dict[str, int] = {}
         self.kinds: dict[str, str] = {}
@@ -197,12 +209,15 @@ class WorkerTable:
             self.warn(f"ignoring a reply to worker {wid} {who}")
         return False
 
-    def rest(self, wid: str) -> None:
-        """A retryable reply: no work for a while (0.5 s, doubling with each in a row, at most 5 s)."""
+    def rest(self, wid: str, seconds: float | None = None) -> None:
+        """No work for ``seconds``; by default (a retryable reply) 0.5 s, doubling with each in a row,
+        at most 5 s."""
         worker = self.alive.get(wid)
         if worker is not None:
-            worker.rest_until = time.monotonic() + min(5.0, 0.5 * 2**worker.rests)
-            worker.rests += 1
+            if seconds is None:
+                seconds = min(5.0, 0.5 * 2**worker.rests)
+                worker.rests += 1
+            worker.rest_until = time.monotonic() + seconds
 
     def answered(self, wid: str) -> None:
         worker = self.alive.get(wid)

@@ -127,7 +127,7 @@ def budget(arm: Arm) -> int:
 
 def run_all(
     exp: Experiment,
-    make_evaluator: Callable[[RunConfig], Evaluator],
+    make_evaluator: Callable[[RunConfig, str], Evaluator],
     jobs: int,
     stop: StopFlag,
     on_start: Callable[[str, str], None] = lambda run, arm: None,
@@ -156,7 +156,7 @@ def run_all(
             else:
                 config, engine, totals = open_run(run_dir, arm.config(seed))
             on_start(run, arm.name)
-            evaluator = make_evaluator(config)
+            evaluator = make_evaluator(config, run)
             outcome = evolve(
                 run_dir, config, engine, totals, evaluator, stop, lambda r: on_generation(run, r)
             )

@@ -106,15 +106,17 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             )
             if args.in_process:
 
-                def make_evaluator(config):
+                def make_evaluator(config, run):
                     return InProcessEvaluator(trial_spec(config))
             else:
                 from coordinator.evaluation.launch import WorkerPool
 
                 pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
 
-                def make_evaluator(config):
-                    return pool.evaluator(trial_spec(config), config.run.evaluate_on, max_inflight=1)
+                def make_evaluator(config, run):
+                    return pool.evaluator(
+                        trial_spec(config), config.run.evaluate_on, max_inflight=1, run_id=run_id(exp, run)
+                    )
 
             jobs = _default_jobs(args, pool)
             progress.say(f"{jobs} runs in flight at once")
@@ -162,6 +164,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def run_id(exp, run: str) -> str:
+    """The zenoh id of an experiment's run: the experiment directory's name and the run's."""
+    from shared.protocol import run_id_for
+
+    return run_id_for(f"{exp.path.name}.{run}")
+
+
 def _once(say):
     """``say`` each distinct message once: every run's evaluator says the same things of the pool."""
     said: set[str] = set()
@@ -187,7 +196,6 @@ class _Hooks:
         if self.pool is None:
             return
         from coordinator.evaluation.publish import RunPublisher
-        from shared.protocol import run_id_for
 
         c = self.exp.arms[arm].config(0)
         about = {
@@ -196,8 +204,7 @@ class _Hooks:
             "start": c.run.start or c.maze.default_start,
             "generations": c.run.generations,
         }
-        run_id = run_id_for(f"{self.exp.path.name}.{run}")
-        self.publishers[run] = RunPublisher(self.pool.session, self.namespace, run_id, about)
+        self.publishers[run] = RunPublisher(self.pool.session, self.namespace, run_id(self.exp, run), about)
 
     def generation(self, run: str, record: dict) -> None:
         self.progress.generation(run, record)
