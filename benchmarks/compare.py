@@ -114,6 +114,18 @@ def parse_distributed(out: str) -> Figures:
             ("raw zenoh get median ms", "raw zenoh get p99 ms"),
         ),
         (
+            r"verification, default batch: trusted ([\d.]+) ms/gen ([\d.]+) trials/gen; share 0.05 ([\d.]+) "
+            r"ms/gen ([\d.]+) trials/gen; share 1 ([\d.]+) ms/gen ([\d.]+) trials/gen",
+            (
+                "trusted workers ms/gen",
+                "trusted workers trials/gen",
+                "verify share 0.05 ms/gen",
+                "verify share 0.05 trials/gen",
+                "verify every result ms/gen",
+                "verify every result trials/gen",
+            ),
+        ),
+        (
             r"Mich1 corridor, \d+ generations: in-process ([\d.]+) ms/gen; zenoh 1 worker ([\d.]+) ms/gen "
             r"\(\+[\d.]+\); 2 workers ([\d.]+) ms/gen",
             ("Mich1 in-process ms/gen", "Mich1 zenoh 1 worker ms/gen", "Mich1 zenoh 2 workers ms/gen"),

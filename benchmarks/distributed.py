@@ -4,9 +4,10 @@ Usage: python benchmarks/distributed.py [--generations N] [--repeats K] [--via p
            [--mich1-generations M]
 Workload: the candidates of the first N generations of a Pitt1 run on
 warehouse/open (a realistic mix of early crashes and long survivors).
-Prints, per network layout (--via: ``peer``, the coordinator listening and the
-workers connecting to it, as ``animat evolve`` runs them; ``router``, all of them
-clients of an ``animat router``, as across hosts; lines prefixed [router]):
+Prints, per network layout (--via: ``peer``, the coordinator listening and its
+own local workers connecting to it, trusted, as ``animat evolve`` runs them;
+``router``, all of them clients of an ``animat router``, as across hosts, every
+result of a worker re-evaluated on the other; lines prefixed [router]):
 - the generation wall time over zenoh divided by the same generation in a
   multiprocessing pool (no zenoh) for several batch sizes;
 - the round trip of a one-candidate evaluation through the dispatcher, its
@@ -14,6 +15,8 @@ clients of an ``animat router``, as across hosts; lines prefixed [router]):
 - one query to one worker with no dispatcher and no check (the worker's
   request path and the wire), and a raw zenoh get of the same sizes answered
   by a process that does nothing else (the floor);
+- what verification costs at the default batch: ms and trials a generation with
+  the workers trusted, with --verify-share 0.05 and with every result checked;
 - the first M generations of a Mich1 run (one candidate a generation) in this
   process and over zenoh with 1 and 2 workers, in ms a generation.
 """
@@ -141,7 +144,8 @@ def layout(via: str, args, spec, gens, pool) -> None:
     )
     try:
         echo_proc.stdout.readline()
-        evaluator = ZenohEvaluator(session, spec, "bench", batch_size=None)
+        trust = via == "peer"  # the embedded default's own workers; across hosts, every result checked
+        evaluator = ZenohEvaluator(session, spec, "bench", batch_size=None, trust_workers=trust)
         while len(evaluator.workers) < 2:
             evaluator.pump(0.1)
         trials = sum(r.steps for c, s in gens for r in evaluator.evaluate(c, s))
@@ -159,6 +163,7 @@ def layout(via: str, args, spec, gens, pool) -> None:
                 f"{tag}{batch or 'dflt':>5} {zen / n * 1e3:>13.1f} {mpt / n * 1e3:>10.1f} {zen / mpt:>6.2f}"
             )
         evaluator.batch_size = None
+        verification(session, spec, gens, args.repeats, tag)
 
         one = gens[0][0][:1], gens[0][1][:1]
         local = InProcessEvaluator(spec)
@@ -166,7 +171,8 @@ def layout(via: str, args, spec, gens, pool) -> None:
         lat = [timed(lambda: evaluator.evaluate(*one)) * 1e3 for _ in range(args.queries)]
         print(
             f"{tag}one-candidate query round trip: {spread(lat)} "
-            f"(the trial itself: {trial_ms:.2f} ms; its check runs at once on the other worker)"
+            f"(the trial itself: {trial_ms:.2f} ms; "
+            + ("no check: trusted workers)" if trust else "its check runs at once in this process)")
         )
         wid = sorted(evaluator.workers)[0]
         encoder = RequestEncoder(
@@ -191,8 +197,8 @@ def layout(via: str, args, spec, gens, pool) -> None:
         evaluator.close()
 
         mspec = trial_spec(from_dict({"run": {"algorithm": "mich1", "maze": "corridor", "seed": 1}}))
-        one_worker = ZenohEvaluator(session, mspec, "bench1")
-        two_workers = ZenohEvaluator(session, mspec, "bench")
+        one_worker = ZenohEvaluator(session, mspec, "bench1", trust_workers=trust)
+        two_workers = ZenohEvaluator(session, mspec, "bench", trust_workers=trust)
         while len(one_worker.workers) < 1 or len(two_workers.workers) < 2:
             one_worker.pump(0.05)
             two_workers.pump(0.05)
@@ -215,6 +221,34 @@ def layout(via: str, args, spec, gens, pool) -> None:
         echo_proc.wait(timeout=10)
         stop_processes(procs)
         session.close()
+
+
+def verification(session, spec: TrialSpec, gens, repeats: int, tag: str) -> None:
+    """ms and trials a generation at the default batch: workers trusted, a 5 % share checked, all."""
+    modes = {"trusted": {"trust_workers": True}, "share 0.05": {"verify_share": 0.05}, "share 1": {}}
+    evaluators = {name: ZenohEvaluator(session, spec, "bench", **options) for name, options in modes.items()}
+    for ev in evaluators.values():
+        while len(ev.workers) < 2:
+            ev.pump(0.1)
+    best = dict.fromkeys(modes, float("inf"))
+    trials = dict.fromkeys(modes, 0)
+    for _ in range(repeats):
+        for name, ev in evaluators.items():
+
+            def generations(ev=ev, name=name) -> None:
+                trials[name] = 0
+                for c, s in gens:
+                    ev.evaluate(c, s)
+                    trials[name] += ev.trials
+
+            best[name] = min(best[name], timed(generations))
+    n = len(gens)
+    cells = "; ".join(
+        f"{name} {best[name] / n * 1e3:.1f} ms/gen {trials[name] / n:.1f} trials/gen" for name in modes
+    )
+    print(f"{tag}verification, default batch: {cells}")
+    for ev in evaluators.values():
+        ev.close()
 
 
 def main() -> None:

@@ -227,6 +227,7 @@ class ZenohEvaluator:
             spec.maze, start, spec.robot, spec.fuzzy, spec.max_steps, spec.blame_window, spec.credit
         )
         self.served_by: list[str] = []
+        self.trials = 0
         self._events: queue.Queue = queue.Queue()
         self._queries: dict[int, _Query] = {}
         self._ids = itertools.count()
@@ -303,6 +304,7 @@ class ZenohEvaluator:
         The checks known before any result (the random share; a lone candidate, Mich1's, which
         is the generation's best) are sent as soon as their candidate is, and run beside them.
         """
+        self.trials = 0
         lone = len(rule_sets) == 1 and self.verifier.trust  # kept, so its trajectory is wanted
         tasks = [_Task(i, trajectory=lone) for i in range(len(rule_sets))]
         early = self._run(tasks, rule_sets, seeds, self.verifier.begin(len(tasks)), speculate=True)
@@ -338,6 +340,7 @@ class ZenohEvaluator:
 
     def _in_process(self, rule_sets: np.ndarray, seeds: np.ndarray, index: int) -> TrialResult:
         """Candidate ``index`` evaluated in this process (with its trajectory)."""
+        self.trials += 1
         return self._here.evaluate(rule_sets[[index]], seeds[[index]])[0]
 
     def _run(
@@ -694,6 +697,7 @@ class ZenohEvaluator:
     def _finish(self, t: _Task, result: TrialResult, by: str, qid: int | None) -> None:
         """``t``'s result; the workers that erred on it are charged a fault (once per query)."""
         t.result, t.by, t.query = result, by, qid
+        self.trials += by != IN_PROCESS  # this process's are counted as they run (_in_process)
         for wid, error, failed in t.failures:
             if wid != by and failed not in self._charged:
                 self._charged.add(failed)

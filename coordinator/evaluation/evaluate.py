@@ -50,6 +50,8 @@ IN_PROCESS = "in-process"
 class Evaluator(Protocol):
     served_by: list[str]
     """After :meth:`evaluate`: who produced each result (a worker id, or :data:`IN_PROCESS`)."""
+    trials: int
+    """After :meth:`evaluate`: the trials whose results it used, re-evaluations included."""
 
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]: ...
 
@@ -62,10 +64,12 @@ class InProcessEvaluator:
     def __init__(self, spec: TrialSpec) -> None:
         self.spec = spec
         self.served_by: list[str] = []
+        self.trials = 0
 
     def evaluate(self, rule_sets: np.ndarray, seeds: np.ndarray) -> list[TrialResult]:
         s = self.spec
         self.served_by = [IN_PROCESS] * len(rule_sets)
+        self.trials = len(rule_sets)
         return run_trials(
             rule_sets, s.maze, start=s.start, seeds=seeds, robot=s.robot, fuzzy=s.fuzzy,
             max_steps=s.max_steps, credit=s.credit, blame_window=s.blame_window,

@@ -64,15 +64,18 @@ def generation_record(
     wall_time: float,
     elapsed: float,
     served_by: list[str],
+    trials: int,
 ) -> dict:
     """One line of generations.jsonl. Fitness is D in m; times in s; ``evaluated_by``: how many of
-    the generation's results each worker (or ``in-process``) gave."""
+    the generation's results each worker (or ``in-process``) gave; ``trials``: the trials the
+    generation took, re-evaluations that checked the workers included."""
     fitness = [r.fitness for r in results]
     best = best_index(results)
     return {
         "generation": generation,
         "evaluations": evaluations,
         "evaluations_in_generation": len(results),
+        "trials": trials,
         "best": max(fitness),
         "mean": statistics.fmean(fitness),
         "median": statistics.median(fitness),
@@ -146,7 +149,7 @@ def evolve(
         ]
         record = generation_record(
             generation, totals["evaluations"], results, any(adequate), wall_time, totals["elapsed"],
-            evaluator.served_by,
+            evaluator.served_by, evaluator.trials,
         )  # fmt: skip
         best = best_index(results)
         meta = {"generation": generation, "algorithm": settings.algorithm, "maze": config.maze.name}

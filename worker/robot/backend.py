@@ -143,6 +143,9 @@ class RobotBackend:
         self._cmd_type = CMD_TYPES[setup.cmd_type]
         self._cmd = link.publisher(setup.cmd, self._cmd_type)
         self._changed = threading.Condition()
+        self._driving = threading.RLock()
+        """Held to publish a command: a stop's flag and its zero are set under it, so no command the
+        trial computed before the stop is published after the zero."""
         self._slots: dict[str, _Slot] = {}
         readings = setup.ranges or (setup.scan,)
         self._reading_topics = readings
@@ -236,11 +239,12 @@ class RobotBackend:
         return f"; laser yaw 0 ({why}; --laser-yaw sets it)"
 
     def _on_stop(self, _sample: zenoh.Sample) -> None:
-        self.halt()
-        with self._changed:
-            self._operator_stop = self._hold = True
-            self._ready = False  # a ready sent before the stop does not answer it
-            self._changed.notify_all()
+        with self._driving:
+            with self._changed:
+                self._operator_stop = self._hold = True
+                self._ready = False  # a ready sent before the stop does not answer it
+                self._changed.notify_all()
+            self.halt()
         self.say(f"robot {self.setup.robot}: stopped by the operator")
 
     def _on_ready(self, _sample: zenoh.Sample | None) -> None:
@@ -261,8 +265,15 @@ class RobotBackend:
 
     def halt(self) -> None:
         """Publish a zero command that is never dropped (safe from any thread)."""
-        with contextlib.suppress(zenoh.ZError):  # the session is closing: nothing more can be sent
+        with self._driving, contextlib.suppress(zenoh.ZError):  # the session is closing: nothing to send
             self._cmd(self._command(0.0, 0.0), final=True)
+
+    def _drive(self, v: float, w: float) -> None:
+        """Publish the command (v m/s, w rad/s), unless an operator stop came meanwhile."""
+        with self._driving:
+            if self._operator_stop:
+                raise TrialFailed("stopped by the operator")
+            self._cmd(self._command(v, w))
 
     def status(self) -> dict:
         """The info reply's robot fields (docs/protocol.md §6)."""
@@ -545,7 +556,7 @@ class RobotBackend:
                     "(wrong --cmd or --cmd-type?)"
                 )
             self._stamp = t
-            self._cmd(self._command(*out))
+            self._drive(*out)
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()

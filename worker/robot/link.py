@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -182,11 +183,15 @@ class RosLink:
 
         def call(timeout: float) -> None:
             extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
+            asked = time.monotonic()
             for reply in self.session.get(key, payload=request, timeout=timeout, **extra):
                 if reply.ok is None:
                     raise ServiceError(f"{where} answered with an error: {reply.err.payload.to_string()}")
                 messages.decode(reply.ok.payload.to_bytes(), messages.EMPTY_RESPONSE, self.name(service))
                 return
+            took = time.monotonic() - asked
+            if took < 0.95 * timeout:  # zenoh ended the call at once: nothing serves the key now
+                raise ServiceError(f"{where} has no server (the call ended unanswered after {took:.2f} s)")
             raise ServiceError(f"{where} did not answer within {timeout:g} s")
 
         return call
