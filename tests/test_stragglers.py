@@ -138,8 +138,10 @@ def test_an_overtaken_query_still_quarantines_its_worker_at_its_timeout(namespac
         generation(evaluator, 0)
         assert not evaluator.table.quarantined  # its candidates were re-sent: no wait for its timeout
         time.sleep(2.5)
-        generation(evaluator, 1)  # the timeouts come in
-        assert evaluator.table.quarantined == {"silent": "no reply within 2 s"}
-        assert warned == ["worker silent quarantined for this run: no reply within 2 s"]
+        generation(evaluator, 1)  # the timeouts come in, and the worker is asked what it is doing
+        evaluator.pump(1.0)
+        why = "no reply within 2 s, and its status says it is still running this run's query"
+        assert evaluator.table.quarantined == {"silent": why}
+        assert warned == [f"worker silent quarantined for this run: {why}"]
     finally:
         evaluator.close()
