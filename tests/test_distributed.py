@@ -326,7 +326,7 @@ def test_no_worker_fails_after_wait_workers(tmp_path, router, namespace):
 def test_embedded_default_runs_local_workers_over_zenoh(tmp_path):
     args = ["--algorithm", "pitt1", "--maze", "corridor", "--generations", "3"]
     proc = animat("evolve", *args, "--workers", "2", "--out", tmp_path / "embedded")
-    assert "started 2 local worker processes on tcp/127.0.0.1:" in proc.stderr
+    assert "started 2 local worker processes on unixsock-stream/" in proc.stderr
     assert "joined" not in proc.stderr  # local workers keep quiet: the coordinator speaks for them
     assert fitness_columns(tmp_path / "embedded") == in_process(tmp_path, args, "local")
 

@@ -1,7 +1,10 @@
 """What a user at the shell sees: watching a local run by its directory, waiting and joining, paths."""
 
+import json
+import os
 import re
 import signal
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +28,14 @@ def test_monitor_and_workers_on_a_local_run_directory(tmp_path):
             assert coordinator.stdout.readline(), coordinator.stderr.read()
         listed = animat("workers", run).stdout.splitlines()
         assert listed[-1] == "1 workers alive" and listed[1].startswith("local-")
+        assert stat.S_IMODE((run / "endpoint.json").stat().st_mode) == 0o600
+        (endpoint,) = json.loads((run / "endpoint.json").read_text())["connect"]
+        assert endpoint.startswith("unixsock-stream/")
+        assert f"pid={coordinator.pid}," not in subprocess.run(
+            ["ss", "-ltnupH"], capture_output=True, text=True, check=True
+        ).stdout  # the embedded default listens on no TCP or UDP port
+        if os.geteuid() == 0:
+            a_stranger_cannot_join(run, endpoint)
         monitor = spawn("monitor", run)  # its network, namespace and run id come from the directory
         while " gen    3 " not in (line := monitor.stdout.readline()):
             assert line, monitor.stderr.read()
@@ -43,6 +54,38 @@ def test_monitor_and_workers_on_a_local_run_directory(tmp_path):
             rf"\(\d+ generations recorded; see them with: animat plot {re.escape(str(run))}\)\n",
             proc.stderr,
         ), proc.stderr
+
+
+STRANGER = """
+import sys, zenoh
+try:
+    open(sys.argv[1] + "/endpoint.json").read()
+    print("read endpoint.json")
+except PermissionError:
+    pass
+config = zenoh.Config()
+config.insert_json5("mode", '"client"')
+config.insert_json5("connect/endpoints", '["' + sys.argv[2] + '"]')
+try:
+    zenoh.open(config).close()
+    print("joined")
+except zenoh.ZError:
+    pass
+"""
+
+
+def a_stranger_cannot_join(run: Path, endpoint: str) -> None:
+    """Another user of the host (nobody), who knows the endpoint (``ps`` shows the local workers'
+    ``--connect``), can neither read the run's endpoint.json nor open a session on the run's network."""
+    proc = subprocess.run(
+        ["setpriv", "--reuid=nobody", "--regid=nogroup", "--clear-groups", sys.executable, "-c", STRANGER]
+        + [str(run), endpoint],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd="/",
+    )
+    assert proc.returncode == 0 and proc.stdout == "", proc.stdout + proc.stderr
 
 
 @pytest.mark.slow

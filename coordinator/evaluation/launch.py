@@ -1,7 +1,7 @@
 """Starting the zenoh side of a run: the session, the embedded local workers, the router, listings.
 
 With no zenoh flags, ``animat evolve`` is self-contained: its session listens on
-a free loopback port and it starts ``--workers N`` worker processes (fresh
+a Unix socket in a directory only its user can enter (no TCP port at all), and it starts ``--workers N`` worker processes (fresh
 interpreters: zenoh sessions do not survive fork) that connect to it; it stops
 them at the end. With ``--connect`` or a zenoh config it joins that network.
 """
@@ -12,10 +12,12 @@ import argparse
 import ctypes
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -29,6 +31,24 @@ from coordinator.evaluation.evaluate import TrialSpec
 from coordinator.evaluation.verify import VERIFY_SHARE
 from shared import secure, zenoh_config
 from shared.protocol import DEFAULT_NAMESPACE, WorkerInfo, alive_pattern, info_key, run_key
+
+
+_SUN_PATH_MAX = 107
+"""Longest Unix socket path Linux takes (sockaddr_un's 108 bytes, one for the terminating NUL)."""
+
+
+def private_endpoint() -> tuple[str, str]:
+    """A Unix socket endpoint in a fresh directory that only this user can enter (mode 0700), so no
+    other user of the host can connect to it; returns (endpoint, directory)."""
+    directory = tempfile.mkdtemp(prefix="animat-")
+    path = os.path.join(directory, "zenoh.sock")
+    if len(path.encode()) > _SUN_PATH_MAX:
+        shutil.rmtree(directory)
+        raise ValueError(
+            f"{path}: too long for a Unix socket ({len(path.encode())} > {_SUN_PATH_MAX} bytes): "
+            "set TMPDIR to a shorter directory"
+        )
+    return f"unixsock-stream/{path}", directory
 
 
 def free_loopback_port() -> int:
@@ -173,18 +193,23 @@ class WorkerPool:
         self.say = say
         self.processes: list[subprocess.Popen] = []
         self.waiting = None
+        self.private_dir = None
         if zenoh_config.uses_network(args):
             config = zenoh_config.config_from_args(args)
         else:
-            endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+            endpoint, self.private_dir = private_endpoint()
             config = zenoh_config.build_config("peer", listen=[endpoint])
-        self.session = zenoh_config.open_session(
-            config,
-            wait=args.wait_router,
-            what="coordinator",
-            stop=stop,
-            longer="--wait-router S waits longer",
-        )
+        try:
+            self.session = zenoh_config.open_session(
+                config,
+                wait=args.wait_router,
+                what="coordinator",
+                stop=stop,
+                longer="--wait-router S waits longer",
+            )
+        except BaseException:
+            self._remove_private_dir()
+            raise
         self.reachable = zenoh_config.reachable_at(config)
         """Where another process on this host joins the pool's network (``animat monitor RUN``)."""
         if not zenoh_config.uses_network(args):
@@ -236,6 +261,11 @@ class WorkerPool:
     def close(self) -> None:
         stop_processes(self.processes)
         self.session.close()
+        self._remove_private_dir()
+
+    def _remove_private_dir(self) -> None:
+        if self.private_dir is not None:
+            shutil.rmtree(self.private_dir, ignore_errors=True)
 
 
 def start_zenoh_evaluator(

@@ -15,7 +15,8 @@ Layout::
                          (coordinator/evaluation/validate.py); kept on resume
     .lock                locked (lockf) by the process running the run, so no two run it at once
     endpoint.json        while a run on zenoh runs: where its network is reached (``connect``
-                         endpoints), its ``namespace`` and ``run`` id, for ``animat monitor/workers RUN``
+                         endpoints), its ``namespace`` and ``run`` id, for ``animat monitor/workers RUN``;
+                         mode 0600 (its owner's only)
 
 Every file but the .jsonl logs is written to a temporary name, fsynced and
 renamed, so a crash leaves the old or the new version, never a torn one; the
@@ -44,10 +45,13 @@ CHECKPOINT_VERSION = 3
 """2: the engines' mutation draws changed (geometric gaps); 3: a Mich1 engine keeps per-rule strength."""
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsynced temporary file and a rename."""
+def atomic_write(path: Path, data: bytes, mode: int | None = None) -> None:
+    """Write ``data`` to ``path`` via a fsynced temporary file and a rename; ``mode``: its permissions
+    (set before any byte is written), else the umask's."""
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "wb") as f:
+        if mode is not None:
+            os.fchmod(f.fileno(), mode)
         f.write(data)
         f.flush()
         os.fsync(f.fileno())
@@ -151,7 +155,8 @@ class RunDirectory:
         return self.path / "endpoint.json"
 
     def write_endpoint(self, doc: dict) -> None:
-        atomic_write(self.endpoint_path, (json.dumps(doc) + "\n").encode())
+        """Readable by its owner only: it says where the run's network is reached."""
+        atomic_write(self.endpoint_path, (json.dumps(doc) + "\n").encode(), mode=0o600)
 
     def clear_endpoint(self) -> None:
         self.endpoint_path.unlink(missing_ok=True)
