@@ -31,9 +31,10 @@ def test_monitor_and_workers_on_a_local_run_directory(tmp_path):
         assert stat.S_IMODE((run / "endpoint.json").stat().st_mode) == 0o600
         (endpoint,) = json.loads((run / "endpoint.json").read_text())["connect"]
         assert endpoint.startswith("unixsock-stream/")
-        assert f"pid={coordinator.pid}," not in subprocess.run(
-            ["ss", "-ltnupH"], capture_output=True, text=True, check=True
-        ).stdout  # the embedded default listens on no TCP or UDP port
+        assert (
+            f"pid={coordinator.pid},"
+            not in subprocess.run(["ss", "-ltnupH"], capture_output=True, text=True, check=True).stdout
+        )  # the embedded default listens on no TCP or UDP port
         if os.geteuid() == 0:
             a_stranger_cannot_join(run, endpoint)
         monitor = spawn("monitor", run)  # its network, namespace and run id come from the directory

@@ -1,7 +1,8 @@
 """Starting the zenoh side of a run: the session, the embedded local workers, the router, listings.
 
-With no zenoh flags, ``animat evolve`` is self-contained: its session listens on
-a Unix socket in a directory only its user can enter (no TCP port at all), and it starts ``--workers N`` worker processes (fresh
+With no zenoh flags, ``animat evolve`` is self-contained: its session listens on a
+Unix socket in a directory only its user can enter (no TCP port at all), and it
+starts ``--workers N`` worker processes (fresh
 interpreters: zenoh sessions do not survive fork) that connect to it; it stops
 them at the end. With ``--connect`` or a zenoh config it joins that network.
 """
@@ -31,7 +32,6 @@ from coordinator.evaluation.evaluate import TrialSpec
 from coordinator.evaluation.verify import VERIFY_SHARE
 from shared import secure, zenoh_config
 from shared.protocol import DEFAULT_NAMESPACE, WorkerInfo, alive_pattern, info_key, run_key
-
 
 _SUN_PATH_MAX = 107
 """Longest Unix socket path Linux takes (sockaddr_un's 108 bytes, one for the terminating NUL)."""
