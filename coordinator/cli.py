@@ -321,7 +321,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                         "start": start,
                         "generations": s.generations,
                     }
-                    run_id = run_id_for(run_dir.path.name)
+                    run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
                     run_dir.write_endpoint({"connect": endpoints, "namespace": args.namespace, "run": run_id})
                     publisher.quarantined.update(run_dir.quarantined())

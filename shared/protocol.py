@@ -59,9 +59,12 @@ def check_namespace(namespace: str) -> str:
     return namespace
 
 
-def run_id_for(name: str) -> str:
-    """A run directory's name made usable as a key chunk (other characters become '_')."""
-    return re.sub(r"[^A-Za-z0-9_.\-]", "_", name) or "run"
+def run_id_for(name: str, owner: str | None = None) -> str:
+    """A run directory's name made usable as a key chunk (other characters become '_'); with an
+    ``owner`` (the coordinator certificate's common name, in secure mode) ``OWNER:NAME``, the only
+    run ids the router lets that coordinator publish (shared.secure)."""
+    run_id = re.sub(r"[^A-Za-z0-9_.\-]", "_", name) or "run"
+    return f"{owner}:{run_id}" if owner else run_id
 
 
 def eval_key(namespace: str, worker_id: str) -> str:

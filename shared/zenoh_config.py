@@ -81,6 +81,12 @@ def uses_network(args: argparse.Namespace) -> bool:
     )
 
 
+def run_owner(args: argparse.Namespace) -> str | None:
+    """The common name of the client certificate the flags present (``--tls``, or a config file's
+    TLS settings): in secure mode a coordinator's run ids start with it; None without one."""
+    return secure.certificate_name(config_from_args(args)) if uses_network(args) else None
+
+
 def config_or_local_router(args: argparse.Namespace) -> zenoh.Config:
     """The network the flags name; with none, a client of the local router :data:`LOCAL_ROUTER`."""
     if not uses_network(args):

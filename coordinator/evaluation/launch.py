@@ -2,9 +2,9 @@
 
 With no zenoh flags, ``animat evolve`` is self-contained: its session listens on a
 Unix socket in a directory only its user can enter (no TCP port at all), and it
-starts ``--workers N`` worker processes (fresh
-interpreters: zenoh sessions do not survive fork) that connect to it; it stops
-them at the end. With ``--connect`` or a zenoh config it joins that network.
+starts ``--workers N`` worker processes (fresh interpreters: zenoh sessions do not
+survive fork) that connect to it; it stops them at the end. With ``--connect`` or
+a zenoh config it joins that network.
 """
 
 from __future__ import annotations

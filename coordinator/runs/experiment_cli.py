@@ -187,6 +187,7 @@ class _Hooks:
         if self.pool is None:
             return
         from coordinator.evaluation.publish import RunPublisher
+        from shared import zenoh_config
         from shared.protocol import run_id_for
 
         c = self.exp.arms[arm].config(0)
@@ -196,7 +197,7 @@ class _Hooks:
             "start": c.run.start or c.maze.default_start,
             "generations": c.run.generations,
         }
-        run_id = run_id_for(f"{self.exp.path.name}.{run}")
+        run_id = run_id_for(f"{self.exp.path.name}.{run}", zenoh_config.run_owner(self.pool.args))
         self.publishers[run] = RunPublisher(self.pool.session, self.namespace, run_id, about)
 
     def generation(self, run: str, record: dict) -> None:
