@@ -1,5 +1,6 @@
 """The secure deployment (deploy/make-certs, animat router --secure, --tls): real processes on loopback."""
 
+import json
 import shutil
 import subprocess
 import time
@@ -11,7 +12,7 @@ import zenoh
 
 from coordinator.evaluation.launch import free_loopback_port, stop_processes
 from shared import secure, zenoh_config
-from shared.protocol import PROTOCOL_VERSION, alive_pattern, eval_key, info_key
+from shared.protocol import PROTOCOL_VERSION, alive_pattern, eval_key, info_key, run_key
 from tests.helpers import animat, fitness_columns, spawn
 
 pytestmark = [
@@ -29,7 +30,9 @@ def certs(tmp_path_factory):
     for role, *names in (
         ("router", "127.0.0.1"),
         ("worker", "w1", "w2", "w3"),
-        ("coordinator", "c1"),
+        ("worker", "--robot", "r1", "rw1"),
+        ("robot", "r1"),
+        ("coordinator", "c1", "c2"),
         ("monitor", "m1"),
     ):
         subprocess.run([MAKE_CERTS, directory, role, *names], check=True, capture_output=True)
@@ -47,7 +50,7 @@ def secure_router(certs, namespace):
     endpoint = f"tls/127.0.0.1:{free_loopback_port()}"
     proc = spawn("router", "--secure", certs, "--namespace", namespace, "--listen", endpoint)
     line = proc.stdout.readline()
-    assert "mutual TLS, access control" in line and "3 workers" in line, proc.stderr.read()
+    assert "mutual TLS, access control" in line and "4 workers" in line, proc.stderr.read()
     yield endpoint
     stop_processes([proc])
 
@@ -157,3 +160,126 @@ def test_a_run_across_a_secure_router_equals_in_process(secure_router, certs, na
         assert fitness_columns(tmp_path / "secure") == fitness_columns(tmp_path / "local")
     finally:
         stop_processes(workers)
+
+
+def received(session, key: str) -> list[bytes]:
+    """Collects the payloads ``session`` is sent on ``key``."""
+    got: list[bytes] = []
+    session.declare_subscriber(key, lambda sample: got.append(sample.payload.to_bytes()))
+    return got
+
+
+def test_a_coordinator_certificate_speaks_only_for_its_own_runs(secure_router, certs, namespace):
+    with (
+        open_as(secure_router, certs / "coordinators" / "c1") as c1,
+        open_as(secure_router, certs / "coordinators" / "c2") as c2,
+        open_as(secure_router, certs / "monitors" / "m1") as monitor,
+    ):
+        records = received(monitor, run_key(namespace, "*"))
+        mine, theirs = run_key(namespace, "c1:run", "history"), run_key(namespace, "c2:run", "history")
+        c1.declare_queryable(mine, lambda q: q.reply(mine, b"c1"))
+        c2.declare_queryable(theirs, lambda q: (q.reply(mine, b"c2 as c1"), q.reply(theirs, b"c2")))
+        c2.declare_queryable(run_key(namespace, "*", "history"), lambda q: q.reply(mine, b"c2 as anyone"))
+        time.sleep(1)
+        for session, run_id in ((c2, "c1:run"), (c2, "run"), (c1, "c1:run"), (c2, "c2:run")):
+            session.put(run_key(namespace, run_id), json.dumps({"run": run_id, "generation": 12345}))
+        history = replies(monitor, run_key(namespace, "*", "history"))
+        time.sleep(0.5)
+        assert sorted(r.ok.payload.to_bytes() for r in history) == [b"c1", b"c2"]
+        assert [json.loads(r)["run"] for r in records] == ["c1:run", "c2:run"]
+
+
+def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_a_robot(secure_router, certs, namespace):
+    def token(worker_id: str, kind: str, session) -> str:
+        return f"{namespace}/alive/worker/{worker_id}/{kind}/1/{PROTOCOL_VERSION}/h/{session.info.zid()}"
+
+    with (
+        open_as(secure_router, certs / "coordinators" / "c1") as coordinator,
+        open_as(secure_router, certs / "workers" / "w1") as sim,
+        open_as(secure_router, certs / "workers" / "rw1") as robot_worker,
+        open_as(secure_router, certs / "robots" / "r1") as robot,
+    ):
+        commands, odometry = received(robot, "r1/cmd_vel"), received(robot_worker, "r1/odom")
+        declared = [
+            sim.liveliness().declare_token(token("w1", "robot", sim)),
+            sim.liveliness().declare_token(token("w1", "sim", sim)),
+            robot_worker.liveliness().declare_token(token("rw1", "robot", robot_worker)),
+            robot_worker.liveliness().declare_token(token("rw1", "sim", robot_worker)),
+        ]
+        time.sleep(1)
+        sim.put("r1/cmd_vel", b"sim worker")
+        sim.put("r1/odom", b"sim worker")
+        coordinator.put("r1/cmd_vel", b"coordinator")
+        robot_worker.put("r1/cmd_vel", b"robot worker")
+        robot.put("r1/odom", b"robot")
+        time.sleep(0.5)
+        kinds = [key.split("/")[-6:-4] for key in tokens(coordinator, namespace)]
+        assert kinds == [["rw1", "robot"], ["w1", "sim"]]  # each only of its certificate's kind
+        assert commands == [b"robot worker"] and odometry == [b"robot"]
+        for t in declared:
+            t.undeclare()
+
+
+@pytest.mark.parametrize("ros", ["bridge", "rmw"])
+def test_the_robot_chain_runs_in_secure_mode(secure_router, certs, namespace, tmp_path, ros):
+    """robot-sim with the robot's certificate, robot-worker with a robot worker's, evolve with a
+    coordinator's: the run evaluates every trial on the robot."""
+    tls = ("--connect", secure_router, "--tls")
+    procs = [
+        spawn(
+            "robot-sim",
+            "--robot",
+            "r1",
+            "--maze",
+            "corridor",
+            "--lockstep",
+            "--ros",
+            ros,
+            *tls,
+            certs / "robots" / "r1",
+        ),
+        spawn(
+            "robot-worker",
+            "--robot",
+            "r1",
+            "--ros",
+            ros,
+            "--reset",
+            "service:reset_positions",
+            "--laser-yaw",
+            "0",
+            "--namespace",
+            namespace,
+            "--id",
+            "rw1",
+            *tls,
+            certs / "workers" / "rw1",
+        ),
+    ]
+    try:
+        assert "robot-sim r1" in procs[0].stdout.readline(), procs[0].stderr.read()
+        animat(
+            "evolve",
+            "--algorithm",
+            "mich1",
+            "--maze",
+            "corridor",
+            "--generations",
+            "2",
+            "--quiet",
+            "--evaluate-on",
+            "robot",
+            "--wait-workers",
+            "60",
+            "--namespace",
+            namespace,
+            *tls,
+            certs / "coordinators" / "c1",
+            "--out",
+            tmp_path / "robot",
+        )
+    finally:
+        stop_processes(procs)
+    said = procs[1].stdout.read()
+    assert len(fitness_columns(tmp_path / "robot")) == 2
+    assert said.count("robot r1: D=") >= 2, said + procs[1].stderr.read()
