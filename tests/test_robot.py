@@ -5,11 +5,14 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time
 
 import numpy as np
 import pytest
 import xxhash
+import zenoh
 
+from shared import zenoh_config
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
 from shared.ros import messages, names
@@ -17,6 +20,7 @@ from shared.rules import random_rule_set
 from shared.sim import Robot, drive, run_trial
 from tests import ros_cdr
 from tests.helpers import animat
+from worker.robot.link import RosLink, ServiceError
 from worker.robot.standin import relative
 from worker.robot.trial import Limits, RobotTrial, command
 
@@ -270,3 +274,16 @@ def test_the_lasers_mounting_is_read_through_a_chain_of_static_transforms():
         "/tf_static",
     )
     assert messages.mounting_yaw(tf.transforms, "base_link", "base_scan") == pytest.approx(-2.0)
+
+
+def test_a_service_nothing_serves_is_asked_until_its_timeout_and_said_so():
+    with zenoh.open(zenoh_config.build_config("peer")) as session:
+        call = RosLink(session, "bridge", "r1", "animat_robot_worker").client("reset_positions")
+        started = time.monotonic()
+        with pytest.raises(
+            ServiceError,
+            match=r"^service /r1/reset_positions \(zenoh key r1/reset_positions\) did not answer within "
+            r"0\.6 s \(nothing serves it\)$",
+        ):
+            call(0.6)
+        assert time.monotonic() - started >= 0.4

@@ -297,13 +297,15 @@ def test_robot_stop_stops_the_robot_and_its_trial(router, namespace, robot, sess
     deadline = time.monotonic() + 30
     while len(cmds.samples) < 5 and time.monotonic() < deadline:
         time.sleep(0.01)
+    stopping = time.monotonic()
     animat("robot-stop", robot, "--connect", router, "--namespace", namespace)
     while not outcome and time.monotonic() < deadline:
         time.sleep(0.01)
     assert outcome == [f"robot {robot}: stopped by the operator"]
     time.sleep(0.5)  # the Twist may arrive after the reply
-    last = ros_cdr.Twist.deserialize(cmds.samples[-1][1])
-    assert (last.linear.x, last.angular.z) == (0, 0)
+    twists = [(t, ros_cdr.Twist.deserialize(data)) for t, data, _ in cmds.samples]
+    after = [(m.linear.x, m.angular.z) for t, m in twists if t >= stopping]
+    assert after and after[after.index((0, 0)) :] == [(0, 0)] * len(after[after.index((0, 0)) :])
     # the next trial waits for the operator, whatever --reset says
     nxt = []
     threading.Thread(target=lambda: nxt.append(evaluate(session, namespace, robot, request(20)))).start()

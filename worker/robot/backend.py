@@ -142,6 +142,8 @@ class RobotBackend:
         self.setup, self.stop, self.say, self.link = setup, stop, say, link
         self._cmd_type = CMD_TYPES[setup.cmd_type]
         self._cmd = link.publisher(setup.cmd, self._cmd_type)
+        self._commanding = threading.RLock()
+        """Held to send a command: no trial's command goes out after a stop's zero (:meth:`halt`)."""
         self._changed = threading.Condition()
         self._slots: dict[str, _Slot] = {}
         readings = setup.ranges or (setup.scan,)
@@ -236,11 +238,12 @@ class RobotBackend:
         return f"; laser yaw 0 ({why}; --laser-yaw sets it)"
 
     def _on_stop(self, _sample: zenoh.Sample) -> None:
-        self.halt()
-        with self._changed:
-            self._operator_stop = self._hold = True
-            self._ready = False  # a ready sent before the stop does not answer it
-            self._changed.notify_all()
+        with self._commanding:  # the trial sees the stop before it sends another command
+            with self._changed:
+                self._operator_stop = self._hold = True
+                self._ready = False  # a ready sent before the stop does not answer it
+                self._changed.notify_all()
+            self.halt()
         self.say(f"robot {self.setup.robot}: stopped by the operator")
 
     def _on_ready(self, _sample: zenoh.Sample | None) -> None:
@@ -261,7 +264,7 @@ class RobotBackend:
 
     def halt(self) -> None:
         """Publish a zero command that is never dropped (safe from any thread)."""
-        with contextlib.suppress(zenoh.ZError):  # the session is closing: nothing more can be sent
+        with self._commanding, contextlib.suppress(zenoh.ZError):  # closing: nothing more can be sent
             self._cmd(self._command(0.0, 0.0), final=True)
 
     def status(self) -> dict:
@@ -544,8 +547,11 @@ class RobotBackend:
                     f"{self._where_cmd()} was commanded: the base does not obey it "
                     "(wrong --cmd or --cmd-type?)"
                 )
-            self._stamp = t
-            self._cmd(self._command(*out))
+            with self._commanding:
+                if self._operator_stop or self.stop.is_set():
+                    continue  # stopped since the reading: the next wait says so; the robot got its zero
+                self._stamp = t
+                self._cmd(self._command(*out))
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -20,6 +21,9 @@ import zenoh
 import zenoh.ext
 
 from shared.ros import messages, names
+
+SERVICE_RETRY = 0.2
+"""s between service calls while nothing serves the service."""
 
 MODES = ("bridge", "rmw", "dds")
 """``--ros``: zenoh-bridge-ros2dds, rmw_zenoh, or a ROS 2 node of its own through rclpy."""
@@ -181,13 +185,18 @@ class RosLink:
         where = f"service {self.name(service)} (zenoh key {key})"
 
         def call(timeout: float) -> None:
-            extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
-            for reply in self.session.get(key, payload=request, timeout=timeout, **extra):
-                if reply.ok is None:
-                    raise ServiceError(f"{where} answered with an error: {reply.err.payload.to_string()}")
-                messages.decode(reply.ok.payload.to_bytes(), messages.EMPTY_RESPONSE, self.name(service))
-                return
-            raise ServiceError(f"{where} did not answer within {timeout:g} s")
+            deadline = time.monotonic() + timeout
+            while True:  # a get that no server matches ends at once: ask again until the timeout
+                extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
+                left = max(deadline - time.monotonic(), 0.001)
+                for reply in self.session.get(key, payload=request, timeout=left, **extra):
+                    if reply.ok is None:
+                        raise ServiceError(f"{where} answered with an error: {reply.err.payload.to_string()}")
+                    messages.decode(reply.ok.payload.to_bytes(), messages.EMPTY_RESPONSE, self.name(service))
+                    return
+                if time.monotonic() >= deadline - SERVICE_RETRY:
+                    raise ServiceError(f"{where} did not answer within {timeout:g} s (nothing serves it)")
+                time.sleep(SERVICE_RETRY)
 
         return call
 
