@@ -129,8 +129,37 @@ def worker_robot(subject: dict[str, str]) -> str | None:
 
 def certificate_name(config: zenoh.Config) -> str | None:
     """The common name of the client certificate ``config`` presents over TLS, or None."""
-    path = json.loads(config.get_json("transport/link/tls/connect_certificate"))
+    path = _client_certificate(config)
     return certificate_subject(path).get("CN") if path else None
+
+
+def worker_identity(config: zenoh.Config, worker_id: str | None, robot: str | None) -> str | None:
+    """The id a worker (of ``robot``; None: a sim worker) announces: ``worker_id``, else the common
+    name of the certificate ``config`` presents. A ``ValueError`` says why the router would refuse
+    this worker under that certificate (another id, another kind, another robot)."""
+    path = _client_certificate(config)
+    if not path:
+        return worker_id
+    subject = certificate_subject(path)
+    name, named, unit = subject.get("CN"), worker_robot(subject), subject.get("OU", "sim")
+    if named is None and unit != "sim":
+        raise ValueError(f"{path}: a {unit}'s certificate, not a worker's (OU={unit})")
+    if worker_id is not None and worker_id != name:
+        raise ValueError(f"--id {worker_id}: {path} is worker {name}'s certificate: it serves only as {name}")
+    if named is not None and robot is None:
+        raise ValueError(
+            f"{path}: robot {named}'s worker certificate: use it with animat robot-worker --robot {named}"
+        )
+    if robot is not None and named != robot:
+        made = f"robot {named}'s worker certificate" if named else "a sim worker's certificate"
+        raise ValueError(
+            f"{path}: {made}; robot {robot} needs one of deploy/make-certs DIR worker --robot {robot} ID"
+        )
+    return name
+
+
+def _client_certificate(config: zenoh.Config) -> str | None:
+    return json.loads(config.get_json("transport/link/tls/connect_certificate"))
 
 
 def certificate_subject(path: str | Path) -> dict[str, str]:

@@ -283,3 +283,23 @@ def test_the_robot_chain_runs_in_secure_mode(secure_router, certs, namespace, tm
     said = procs[1].stdout.read()
     assert len(fitness_columns(tmp_path / "robot")) == 2
     assert said.count("robot r1: D=") >= 2, said + procs[1].stderr.read()
+
+
+def test_a_certificate_that_the_router_would_refuse_is_a_one_line_error(certs, tmp_path):
+    tls = ("--connect", "tls/127.0.0.1:1", "--tls")
+    for args, message in (
+        (("worker", *tls, certs / "workers" / "w1", "--id", "w2"), "is worker w1's certificate"),
+        (("worker", *tls, certs / "workers" / "rw1"), "use it with animat robot-worker --robot r1"),
+        (("robot-worker", "--robot", "r1", *tls, certs / "workers" / "w1"), "a sim worker's certificate"),
+        (("worker", *tls, certs / "coordinators" / "c1"), "a coordinator's certificate, not a worker's"),
+    ):
+        proc = animat(*args, check=False)
+        assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.splitlines()) == 1, args
+    shutil.copytree(certs, tmp_path / "certs")
+    subprocess.run([MAKE_CERTS, tmp_path / "certs", "monitor", "w1"], check=True, capture_output=True)
+    with pytest.raises(ValueError, match="certificates of workers and monitors share the common name 'w1'"):
+        secure.insert_router_security(zenoh.Config(), tmp_path / "certs", "animat")
+    subprocess.run([MAKE_CERTS, tmp_path / "robot", "robot", "run"], check=True, capture_output=True)
+    subprocess.run([MAKE_CERTS, tmp_path / "robot", "router", "127.0.0.1"], check=True, capture_output=True)
+    with pytest.raises(ValueError, match="robot 'run': its topics' keys would overlap animat's"):
+        secure.insert_router_security(zenoh.Config(), tmp_path / "robot", "animat")

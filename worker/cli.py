@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 
-from shared import zenoh_config
+from shared import secure, zenoh_config
 from shared.protocol import PROTOCOL_VERSION, WorkerInfo, check_name
 from worker.serve import Worker
 from worker.sim.backend import SimulatedBackend
@@ -24,7 +24,9 @@ def run_worker(args: argparse.Namespace) -> int:
             return 0  # the coordinator is gone already
         threading.Thread(target=_stop_when_orphaned, args=(args.exit_with_parent, stop), daemon=True).start()
     host = check_name("host", socket.gethostname().split(".")[0] or "host")
-    worker_id = check_name("worker id", args.id or f"{host}-{os.getpid()}")
+    config = zenoh_config.config_or_local_router(args)
+    worker_id = secure.worker_identity(config, args.id, None) or f"{host}-{os.getpid()}"
+    check_name("worker id", worker_id)
     for sig in (signal.SIGINT, signal.SIGTERM):  # first: a stop while warming up ends it cleanly
         signal.signal(sig, lambda *_: stop.set())
     backend = SimulatedBackend(int(args.max_work))
@@ -32,7 +34,6 @@ def run_worker(args: argparse.Namespace) -> int:
     if stop.is_set():
         return 0
     info = WorkerInfo(worker_id, backend.kind, args.capacity, PROTOCOL_VERSION, host)
-    config = zenoh_config.config_or_local_router(args)
     try:
         session = zenoh_config.open_session(config, wait=None, what=f"worker {worker_id}", stop=stop.is_set)
     except zenoh_config.Stopped:

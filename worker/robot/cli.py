@@ -10,7 +10,7 @@ import socket
 import sys
 import threading
 
-from shared import zenoh_config
+from shared import secure, zenoh_config
 from shared.protocol import DEFAULT_NAMESPACE, PROTOCOL_VERSION, WorkerInfo, check_name
 
 BEAM_WINDOW_DEG = 3.0
@@ -265,11 +265,12 @@ def cmd_robot_worker(args: argparse.Namespace) -> int:
         ),
     )
     host = check_name("host", socket.gethostname().split(".")[0] or "host")
-    worker_id = check_name("worker id", args.id or f"{host}-{os.getpid()}")
+    config = zenoh_config.config_or_local_router(args)
+    worker_id = secure.worker_identity(config, args.id, args.robot) or f"{host}-{os.getpid()}"
+    check_name("worker id", worker_id)
     stop = threading.Event()
     halts: list = []
     _signals(stop, halts)
-    config = zenoh_config.config_or_local_router(args)
     config.insert_json5("timestamping/enabled", "true")  # a latched topic's history (/tf_static)
     try:
         session = zenoh_config.open_session(
