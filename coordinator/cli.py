@@ -323,7 +323,10 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     }
                     run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
-                    run_dir.write_endpoint({"connect": endpoints, "namespace": args.namespace, "run": run_id})
+                    tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
+                    run_dir.write_endpoint(
+                        {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
+                    )
                     publisher.quarantined.update(run_dir.quarantined())
                     if s.validate_on is not None:
                         from coordinator.evaluation.validate import start_validator
@@ -480,7 +483,7 @@ def _from_run_directory(args: argparse.Namespace) -> None:
     if zenoh_config.uses_network(args):
         raise ValueError(f"{args.run_dir}: a run directory names its own network: drop the zenoh flags")
     doc = RunDirectory(args.run_dir).endpoint()
-    args.connect, args.namespace = list(doc["connect"]), doc["namespace"]
+    args.connect, args.namespace, args.tls = list(doc["connect"]), doc["namespace"], doc.get("tls")
     if getattr(args, "run", None) is None:
         args.run = doc["run"]
 
