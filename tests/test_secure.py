@@ -186,7 +186,7 @@ def test_a_coordinator_certificate_speaks_only_for_its_own_runs(secure_router, c
         history = replies(monitor, run_key(namespace, "*", "history"))
         time.sleep(0.5)
         assert sorted(r.ok.payload.to_bytes() for r in history) == [b"c1", b"c2"]
-        assert [json.loads(r)["run"] for r in records] == ["c1:run", "c2:run"]
+        assert sorted(json.loads(r)["run"] for r in records) == ["c1:run", "c2:run"]
 
 
 def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_a_robot(secure_router, certs, namespace):
