@@ -15,7 +15,8 @@ Layout::
                          (coordinator/evaluation/validate.py); kept on resume
     .lock                locked (lockf) by the process running the run, so no two run it at once
     endpoint.json        while a run on zenoh runs: where its network is reached (``connect``
-                         endpoints), its ``namespace`` and ``run`` id, for ``animat monitor/workers RUN``;
+                         endpoints), its ``namespace`` and ``run`` id (and ``tls``: the coordinator's
+                         certificate bundle, in secure mode), for ``animat monitor/workers RUN``;
                          mode 0600 (its owner's only)
 
 Every file but the .jsonl logs is written to a temporary name, fsynced and
