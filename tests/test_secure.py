@@ -189,7 +189,9 @@ def test_a_coordinator_certificate_speaks_only_for_its_own_runs(secure_router, c
         assert sorted(json.loads(r)["run"] for r in records) == ["c1:run", "c2:run"]
 
 
-def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_a_robot(secure_router, certs, namespace):
+def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_or_stop_a_robot(
+    secure_router, certs, namespace
+):
     def token(worker_id: str, kind: str, session) -> str:
         return f"{namespace}/alive/worker/{worker_id}/{kind}/1/{PROTOCOL_VERSION}/h/{session.info.zid()}"
 
@@ -198,8 +200,10 @@ def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_a_robot(secure_r
         open_as(secure_router, certs / "workers" / "w1") as sim,
         open_as(secure_router, certs / "workers" / "rw1") as robot_worker,
         open_as(secure_router, certs / "robots" / "r1") as robot,
+        open_as(secure_router, certs / "monitors" / "m1") as operator,
     ):
         commands, odometry = received(robot, "r1/cmd_vel"), received(robot_worker, "r1/odom")
+        stops = received(robot_worker, f"{namespace}/robot/r1/stop")
         declared = [
             sim.liveliness().declare_token(token("w1", "robot", sim)),
             sim.liveliness().declare_token(token("w1", "sim", sim)),
@@ -212,10 +216,13 @@ def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_a_robot(secure_r
         coordinator.put("r1/cmd_vel", b"coordinator")
         robot_worker.put("r1/cmd_vel", b"robot worker")
         robot.put("r1/odom", b"robot")
+        for session, who in ((operator, b"monitor"), (coordinator, b"coordinator"), (sim, b"sim worker")):
+            session.put(f"{namespace}/robot/r1/stop", who)
         time.sleep(0.5)
         kinds = [key.split("/")[-6:-4] for key in tokens(coordinator, namespace)]
         assert kinds == [["rw1", "robot"], ["w1", "sim"]]  # each only of its certificate's kind
         assert commands == [b"robot worker"] and odometry == [b"robot"]
+        assert sorted(stops) == [b"coordinator", b"monitor"]  # an operator's, never a worker's
         for t in declared:
             t.undeclare()
 
