@@ -293,15 +293,34 @@ def test_the_robot_chain_runs_in_secure_mode(secure_router, certs, namespace, tm
 
 
 def test_a_certificate_that_the_router_would_refuse_is_a_one_line_error(certs, tmp_path):
-    tls = ("--connect", "tls/127.0.0.1:1", "--tls")
-    for args, message in (
-        (("worker", *tls, certs / "workers" / "w1", "--id", "w2"), "is worker w1's certificate"),
-        (("worker", *tls, certs / "workers" / "rw1"), "use it with animat robot-worker --robot r1"),
-        (("robot-worker", "--robot", "r1", *tls, certs / "workers" / "w1"), "a sim worker's certificate"),
-        (("worker", *tls, certs / "coordinators" / "c1"), "a coordinator's certificate, not a worker's"),
+    proc = animat(
+        "robot-worker",
+        "--robot",
+        "r1",
+        "--connect",
+        "tls/127.0.0.1:1",
+        "--tls",
+        certs / "workers" / "w1",
+        check=False,
+    )
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1
+    assert (
+        "a sim worker's certificate; robot r1 needs one of deploy/make-certs DIR worker --robot r1"
+        in proc.stderr
+    )
+    for bundle, worker_id, robot, message in (
+        ("workers/w1", "w2", None, "is worker w1's certificate: it serves only as w1"),
+        ("workers/rw1", None, None, "use it with animat robot-worker --robot r1"),
+        ("workers/rw1", None, "r2", "robot r1's worker certificate; robot r2 needs one"),
+        ("coordinators/c1", None, None, "a coordinator's certificate, not a worker's"),
     ):
-        proc = animat(*args, check=False)
-        assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.splitlines()) == 1, args
+        config = zenoh_config.build_config(connect=["tls/127.0.0.1:1"])
+        secure.insert_client_tls(config, certs / bundle)
+        with pytest.raises(ValueError, match=message):
+            secure.worker_identity(config, worker_id, robot)
+    config = zenoh_config.build_config(connect=["tls/127.0.0.1:1"])
+    secure.insert_client_tls(config, certs / "workers" / "rw1")
+    assert secure.worker_identity(config, None, "r1") == "rw1"  # --id defaults to the common name
     shutil.copytree(certs, tmp_path / "certs")
     subprocess.run([MAKE_CERTS, tmp_path / "certs", "monitor", "w1"], check=True, capture_output=True)
     with pytest.raises(ValueError, match="certificates of workers and monitors share the common name 'w1'"):
