@@ -208,6 +208,7 @@ def _make_evaluator(
         warn=warn,
         quarantined=run_dir.quarantined(),
         on_quarantine=on_quarantine,
+        run_id=run_id_for(run_dir.path.name, zenoh_config.run_owner(args)),
     )
 
 
@@ -342,6 +343,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                             routing.timeouts_from(args),
                             lambda: stop.requested,
                             progress.say,
+                            run_id,
                         )
                 outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
                 if validator is not None and outcome.reason != "stopped" and engine.generation > 0:

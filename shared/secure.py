@@ -11,8 +11,9 @@ access control by common name (docs/deploy.md, §3):
 - worker ID: may declare only the queryables ``NS/worker/ID/eval`` and
   ``NS/worker/ID/info`` and a token ``NS/alive/worker/ID/KIND/**`` of the kind its
   certificate names (``sim``; ``robot`` for a certificate with ``OU=robot NAME``,
-  which may also use robot NAME's topics and hear ``NS/robot/NAME/ready|stop``), and
-  is sent only the queries on its own two keys;
+  which may also use robot NAME's topics and hear ``NS/robot/NAME/ready|stop``), is
+  sent only the queries on its own two keys, and may watch its own id's tokens and
+  the runs' ``alive`` tokens (whose queries it serves first);
 - coordinator NAME: may query workers' ``eval`` and ``info``, watch worker tokens,
   stop a robot or say it is ready, publish only its own runs (run ids
   ``NAME:RUN``: ``NS/run/NAME:RUN/generation``, ``status``, the ``history``
@@ -331,11 +332,20 @@ def access_control(
     for wid, robot in workers.items():
         own = [f"{ns}/worker/{wid}/eval", f"{ns}/worker/{wid}/info"]
         token = f"{ns}/alive/worker/{wid}/{'sim' if robot is None else 'robot'}/**"
+        ids = f"{ns}/alive/worker/{wid}/**"  # its own id's tokens, of any session (worker.serve asks)
         granted = [
             _rule(f"worker-{wid}-in", "ingress", ["declare_queryable", "reply"], own),
-            _rule(f"worker-{wid}-in-token", "ingress", ["liveliness_token", "liveliness_query"], [token]),
+            _rule(f"worker-{wid}-in-token", "ingress", ["liveliness_token"], [token]),
+            _rule(f"worker-{wid}-in-ids", "ingress", ["liveliness_query"], [ids]),
+            _rule(  # the live runs, whose queries it serves first (worker.serve)
+                f"worker-{wid}-in-runs",
+                "ingress",
+                ["declare_liveliness_subscriber", "liveliness_query"],
+                [run_alive],
+            ),
             _rule(f"worker-{wid}-out", "egress", ["query"], own),
-            _rule(f"worker-{wid}-out-token", "egress", ["reply"], [token]),
+            _rule(f"worker-{wid}-out-token", "egress", ["reply"], [ids, run_alive]),
+            _rule(f"worker-{wid}-out-runs", "egress", ["liveliness_token"], [run_alive]),
         ]
         if robot is not None:
             keys = robot_keys(ns, robot)

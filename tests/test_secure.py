@@ -174,8 +174,11 @@ def test_a_coordinator_certificate_speaks_only_for_its_own_runs(secure_router, c
         open_as(secure_router, certs / "coordinators" / "c1") as c1,
         open_as(secure_router, certs / "coordinators" / "c2") as c2,
         open_as(secure_router, certs / "monitors" / "m1") as monitor,
+        open_as(secure_router, certs / "workers" / "w3") as worker,
     ):
         records = received(monitor, run_key(namespace, "*"))
+        alive = [c1.liveliness().declare_token(run_key(namespace, "c1:run", "alive"))]
+        alive.append(c2.liveliness().declare_token(run_key(namespace, "c1:other", "alive")))
         mine, theirs = run_key(namespace, "c1:run", "history"), run_key(namespace, "c2:run", "history")
         c1.declare_queryable(mine, lambda q: q.reply(mine, b"c1"))
         c2.declare_queryable(theirs, lambda q: (q.reply(mine, b"c2 as c1"), q.reply(theirs, b"c2")))
@@ -187,6 +190,10 @@ def test_a_coordinator_certificate_speaks_only_for_its_own_runs(secure_router, c
         time.sleep(0.5)
         assert sorted(r.ok.payload.to_bytes() for r in history) == [b"c1", b"c2"]
         assert sorted(json.loads(r)["run"] for r in records) == ["c1:run", "c2:run"]
+        live = worker.liveliness().get(run_key(namespace, "*", "alive"), timeout=2)  # as worker.serve asks
+        assert [str(r.ok.key_expr) for r in live if r.ok] == [run_key(namespace, "c1:run", "alive")]
+        for token in alive:
+            token.undeclare()
 
 
 def test_a_worker_certificate_cannot_claim_robot_kind_nor_drive_or_stop_a_robot(

@@ -34,7 +34,11 @@ Every result is checked for plausibility, and a sample is re-evaluated on
 another worker or in this process (``coordinator.evaluation.verify``): a worker
 whose result differs is quarantined and its results of the generation are
 redone elsewhere. A candidate that failed on every trusted worker is evaluated
-in this process; only if that fails too does the run fail. Trajectories are
+in this process; only if that fails too does the run fail. Robots are not
+simulators: a robot run's trial is never evaluated here. A robot's glitch (stale
+or bad data, an operator's stop, a failed reset: a retryable reply) or its silence
+past the query's timeout rests the robot and sends the trial again, to it or
+another robot; it is no fault. Trajectories are
 asked for only where the run keeps them: by the re-evaluation of the kept
 results, and from robots (whose trials cannot be repeated).
 
@@ -48,6 +52,7 @@ from __future__ import annotations
 import itertools
 import math
 import queue
+import random
 import sys
 import time
 from collections import deque
@@ -55,20 +60,20 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
+import msgpack
 import numpy as np
 import zenoh
 
-from coordinator.evaluation.evaluate import InProcessEvaluator, Interrupted, TrialSpec
+from coordinator.evaluation.evaluate import IN_PROCESS, InProcessEvaluator, Interrupted, TrialSpec
 from coordinator.evaluation.stragglers import Pace
 from coordinator.evaluation.verify import (
-    IN_PROCESS,
     PROBATION,
     VERIFY_SHARE,
     Verifier,
     kept_indices,
     plausibility_error,
 )
-from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable
+from coordinator.evaluation.workers import MAX_FAULTS, NO_REPLY, WorkerTable, timed_out
 from shared import zenoh_config
 from shared.protocol import (
     ProtocolError,
@@ -77,8 +82,12 @@ from shared.protocol import (
     decode_error,
     decode_reply,
     eval_key,
+    info_key,
 )
 from shared.sim import TrialResult
+
+STATUS_WAIT = 5.0
+"""s a timed-out worker has to answer a status query before it is judged at fault without one."""
 
 
 class EvaluationError(RuntimeError):
@@ -151,11 +160,12 @@ class ZenohEvaluator:
 
     kinds: the worker kinds it sends work to (None: every kind). Seconds per query: ``timeout``
     for every kind, else ``timeouts[kind]``, else :func:`default_timeout`. verify_share: the
-    random share of results re-evaluated (besides the kept ones and those of workers on
-    probation); on_quarantine(worker, reason) records a quarantine; quarantined: the workers a
-    resumed run had already quarantined; say: notices, warn: what the user must see even when
-    notices are off (quarantines, doubled ids). After :meth:`evaluate`, ``served_by[i]`` is who
-    produced candidate i's result: a worker id, or ``in-process``.
+    share of results re-evaluated on another worker (besides the kept ones and those of workers on
+    probation; default all); trust_workers: the workers are this coordinator's own (its local
+    workers), trusted as this process is; on_quarantine(worker, reason) records a quarantine;
+    quarantined: the workers a resumed run had already quarantined; say: notices, warn: what the
+    user must see even when notices are off (quarantines, doubled ids). After :meth:`evaluate`,
+    ``served_by[i]`` is who produced candidate i's result: a worker id, or ``in-process``.
     """
 
     def __init__(
@@ -180,9 +190,13 @@ class ZenohEvaluator:
         waiting: str | None = None,
         kinds: frozenset[str] | None = None,
         timeouts: dict[str, float] | None = None,
+        trust_workers: bool = False,
+        run_id: str | None = None,
     ) -> None:
         self.session = session
         self.spec = spec
+        self.run_id = run_id
+        self._selector = f"?run={run_id}" if run_id else ""  # workers serve live runs first
         self.namespace = namespace
         self.max_inflight = max_inflight
         self.batch_size = batch_size
@@ -203,7 +217,10 @@ class ZenohEvaluator:
             namespace, say, self.warn, on_quarantine, quarantined, max_faults, kinds,
             maze=spec.maze, start=spec.start or None,
         )  # fmt: skip
-        self.verifier = Verifier(spec, self.table, verify_share, probation)
+        self._simulated = kinds is None or "sim" in kinds
+        """Whether the run's trials may be simulated (in this process, if no worker can)."""
+        self.verifier = Verifier(spec, self.table, verify_share, probation, trust=trust_workers)
+        self._order = random.Random()  # OS-seeded: which worker gets (and so re-checks) what
         self.pace = Pace()
         self._here = InProcessEvaluator(spec)
         self._encoder = RequestEncoder(
@@ -215,6 +232,8 @@ class ZenohEvaluator:
         self._ids = itertools.count()
         self._charged: set[int] = set()
         self._overtaken: dict[int, _Query] = {}
+        self._judging: dict[int, _Query] = {}
+        """Timed-out queries whose worker's status is awaited (``_judge_timeout``)."""
         self._said_waiting = -math.inf
         self._alive = session.liveliness().declare_subscriber(
             alive_pattern(namespace), self._on_alive, history=True
@@ -271,6 +290,8 @@ class ZenohEvaluator:
                 return
             if event[0] == "alive":
                 self._worker_event(event[1], event[2], lambda q, e: None)
+            elif event[0] == "status":
+                self._status_event(event[1], event[2])
 
     # -- evaluation -----------------------------------------------------------------------------
 
@@ -282,20 +303,19 @@ class ZenohEvaluator:
         The checks known before any result (the random share; a lone candidate, Mich1's, which
         is the generation's best) are sent as soon as their candidate is, and run beside them.
         """
-        tasks = [_Task(i) for i in range(len(rule_sets))]
-        early = self._run(
-            tasks, rule_sets, seeds, self.verifier.known_before(len(tasks), seeds), speculate=True
-        )
+        lone = len(rule_sets) == 1 and self.verifier.trust  # kept, so its trajectory is wanted
+        tasks = [_Task(i, trajectory=lone) for i in range(len(rule_sets))]
+        early = self._run(tasks, rule_sets, seeds, self.verifier.begin(len(tasks)), speculate=True)
         results: list[TrialResult] = [t.result for t in tasks]  # type: ignore[misc]
         by: list[str] = [t.by for t in tasks]  # type: ignore[misc]
         checked: set[int] = set()
-        while todo := self.verifier.to_check(results, by, seeds, checked):
+        while todo := self.verifier.to_check(results, by, checked):
             ready = {}  # checks by another worker than the original's, those with trajectories first
             for t in sorted(early, key=lambda t: len(t.result.trajectory)):
-                if t.by != by[t.index]:
+                if t.by != by[t.index] or self.verifier.trust:
                     ready[t.index] = t
             early = []
-            checks = [ready.get(i) or _Task(i, avoid=frozenset({by[i]}), trajectory=keep) for i, keep in todo]
+            checks = [ready.get(i) or self._check(i, by[i], keep) for i, keep in todo]
             self._run([c for c in checks if c.result is None], rule_sets, seeds)
             wrong: set[str] = set()
             for c in checks:
@@ -385,6 +405,8 @@ class ZenohEvaluator:
                     continue
                 if kind == "alive":
                     self._worker_event(qid, data, requeue)
+                elif kind == "status":
+                    self._status_event(qid, data)
                 elif qid in self._overtaken:
                     self._overtaken_event(kind, qid, data)
                 else:
@@ -418,9 +440,16 @@ class ZenohEvaluator:
             return None
         checked = {c.index for c in twins if c.trajectory}
         for k in sorted(kept_indices([t.result for t in done], self.spec)):
-            if done[k].index not in checked:
-                return _Task(done[k].index, avoid=frozenset({done[k].by}), trajectory=True)
+            if done[k].index not in checked and not len(done[k].result.trajectory):
+                return self._check(done[k].index, done[k].by, trajectory=True)
         return None
+
+    def _check(self, index: int, by: str, trajectory: bool) -> _Task:
+        """A re-evaluation of candidate ``index`` (whose result ``by`` gave): on another simulated
+        worker, so that it can match exactly; of a trusted worker's, anywhere (for its trajectory)."""
+        return _Task(
+            index, avoid=frozenset() if self.verifier.trust else frozenset({by}), trajectory=trajectory
+        )
 
     def _in_flight_elsewhere(self, t: _Task, q: _Query) -> bool:
         """Whether ``t`` of overdue query ``q`` was sent again in a query neither answered nor overdue."""
@@ -462,7 +491,7 @@ class ZenohEvaluator:
             del self._overtaken[qid]
         elif kind == "err" and data[0] == b"Timeout":
             del self._overtaken[qid]
-            self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+            self._judge_timeout(q)
 
     def _resend_overdue(self, pending: deque[_Task], trusted: list[str]) -> float:
         """Put back in ``pending`` (just dispatched: what is left waits for busy workers) the
@@ -588,10 +617,66 @@ class ZenohEvaluator:
         return finished
 
     def _timed_out(self, q: _Query, requeue) -> None:
-        """``q`` got no reply by its timeout: its worker is quarantined."""
-        self.table.quarantine(q.worker, f"no reply within {q.timeout:g} s")
+        """``q`` got no reply by its timeout: its candidates go elsewhere and its worker is judged
+        (:meth:`_judge_timeout`); a robot's is rested (a robot is not a simulator: its silence is a
+        glitch of the robot, and its trials wait for it)."""
+        if self.table.kinds.get(q.worker) == "robot":
+            self.warn(f"robot worker {q.worker}: {timed_out(q.timeout)}: trying again after a rest")
+            self.table.rest(q.worker)
+            requeue(q, None)
+            return
         self._charged.add(q.qid)
-        requeue(q, f"no reply within {q.timeout:g} s")
+        requeue(q, timed_out(q.timeout))
+        self._judge_timeout(q)
+
+    def _judge_timeout(self, q: _Query) -> None:
+        """Ask the worker of timed-out query ``q`` what it is doing before holding the silence against
+        it; it gets no work until the answer (``_status_event``) or :data:`STATUS_WAIT` s."""
+        self.table.rest(q.worker, STATUS_WAIT)
+        self._judging[q.qid] = q
+
+        def status(r: zenoh.Reply) -> None:
+            self._events.put(("status", q.qid, r.ok.payload.to_bytes() if r.ok is not None else None))
+
+        def done() -> None:
+            self._events.put(("status", q.qid, None))
+
+        self.session.get(
+            info_key(self.namespace, q.worker), zenoh.handlers.Callback(status, done), timeout=STATUS_WAIT
+        )
+
+    def _status_event(self, qid: int, payload: bytes | None) -> None:
+        """The judgement of timed-out query ``qid``'s worker, from its status (None: it gave none).
+
+        Busy with other clients' work (another run's, or a stranger's: its status says so), it was
+        loaded, not at fault: rested and found slow. Idle, or still on this run's query past its
+        timeout, or with no status at all, it is at fault: quarantined.
+        """
+        q = self._judging.pop(qid, None)
+        if q is None:
+            return  # judged already (a status, then the query's end)
+        reason = timed_out(q.timeout)
+        try:
+            doc = msgpack.unpackb(payload) if payload is not None else None
+            serving, others = (
+                doc["serving"],
+                doc["waiting_strangers"] + len([r for r in doc["waiting_runs"] if r != self.run_id]),
+            )
+        except (ValueError, TypeError, KeyError, msgpack.UnpackException):
+            doc = None
+        if doc is None:
+            self.table.quarantine(q.worker, f"{reason}, nor any status within {STATUS_WAIT:g} s")
+        elif (serving is not None and serving != (self.run_id or "")) or others:
+            whose = "a stranger's" if serving == "" else f"run {serving}'s" if serving else "no"
+            self.warn(
+                f"worker {q.worker}: {reason}: it is loaded by other clients (running {whose} request, "
+                f"{others} of others' waiting): resting it, not quarantined"
+            )
+            self.table.rest(q.worker)
+            self.pace.mark_slow(q.worker, time.monotonic())
+        else:
+            doing = "still running this run's query" if serving is not None else "idle"
+            self.table.quarantine(q.worker, f"{reason}, and its status says it is {doing}")
 
     def _fault(self, q: _Query, kind: str, message: str, requeue) -> None:
         """Charge ``q``'s worker a fault now (not again when others evaluate its candidates)."""
@@ -618,13 +703,22 @@ class ZenohEvaluator:
         self, pending: deque[_Task], trusted: list[str], rule_sets: np.ndarray, seeds: np.ndarray
     ) -> int:
         """Evaluate here the tasks no trusted worker may take: checks with no other worker, and
-        candidates that failed on every trusted worker (if they fail here too, the run fails)."""
+        candidates that failed on every trusted worker (if they fail here too, the run fails).
+        A robot run's trials are never simulated in their place: one that failed on every robot
+        not quarantined fails the run; while a robot rests it waits."""
+        kinds = self.table.kinds
         orphans = [
             t
             for t in pending
-            if (t.here or t.avoid or t.failures)
-            and not any(t.may_run_on(w, self.table.kinds[w]) for w in trusted)
+            if (t.here or t.avoid or t.failures) and not any(t.may_run_on(w, kinds[w]) for w in trusted)
         ]
+        if not self._simulated:
+            believed = [w for w in self.table.alive if self.table.believed(w)]
+            for t in orphans:
+                if believed and not any(t.may_run_on(w, kinds[w]) for w in believed):
+                    tries = "; ".join(f"{w}: {e}" for w, e, _ in t.failures)
+                    raise EvaluationError(f"candidate {t.index} failed on every robot worker ({tries})")
+            return 0
         for t in orphans:
             pending.remove(t)
             try:
@@ -669,6 +763,7 @@ class ZenohEvaluator:
         if not pending or not trusted:
             return
         fast = self._not_slow(trusted)
+        self._order.shuffle(fast)  # never by sort order: a liar cannot place itself to check itself
         fair = max(1, math.ceil(n / (self.max_inflight * len(fast))))
         for wid in fast + [w for w in trusted if w not in fast]:
             worker = self.table.alive[wid]
@@ -718,7 +813,7 @@ class ZenohEvaluator:
         worker.inflight.add(qid)
         reply, done = self._on_reply(qid)
         self.session.get(
-            eval_key(self.namespace, wid),
+            eval_key(self.namespace, wid) + self._selector,
             zenoh.handlers.Callback(reply, done),
             payload=payload,
             timeout=timeout,

@@ -167,8 +167,9 @@ def start_validator(
     timeouts: dict[str, float],
     stop: Callable[[], bool],
     say: Callable[[str], None],
+    run_id: str,
 ) -> Validator:
-    """A :class:`Validator` on workers of ``kind``, over the run's own session."""
+    """A :class:`Validator` on workers of ``kind``, over the run's own session, for run ``run_id``."""
     validator: Validator | None = None
 
     def prefixed(message: str) -> None:
@@ -184,6 +185,7 @@ def start_validator(
         stop=lambda: stop() or (validator is not None and validator.abandoned),
         say=prefixed,
         waiting=f"no {kind} worker alive on {alive_pattern(namespace)}: waiting for one (the run goes on)",
+        run_id=run_id,
     )
     validator = Validator(run_dir, evaluator, every, say)
     return validator
