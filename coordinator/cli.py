@@ -208,7 +208,7 @@ def _make_evaluator(
         warn=warn,
         quarantined=run_dir.quarantined(),
         on_quarantine=on_quarantine,
-        run_id=run_id_for(run_dir.path.name),
+        run_id=run_id_for(run_dir.path.name, zenoh_config.run_owner(args)),
     )
 
 
@@ -322,9 +322,12 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                         "start": start,
                         "generations": s.generations,
                     }
-                    run_id = run_id_for(run_dir.path.name)
+                    run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
                     publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
-                    run_dir.write_endpoint({"connect": endpoints, "namespace": args.namespace, "run": run_id})
+                    tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
+                    run_dir.write_endpoint(
+                        {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
+                    )
                     publisher.quarantined.update(run_dir.quarantined())
                     if s.validate_on is not None:
                         from coordinator.evaluation.validate import start_validator
@@ -340,6 +343,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                             routing.timeouts_from(args),
                             lambda: stop.requested,
                             progress.say,
+                            run_id,
                         )
                 outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
                 if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
@@ -481,7 +485,7 @@ def _from_run_directory(args: argparse.Namespace) -> None:
     if zenoh_config.uses_network(args):
         raise ValueError(f"{args.run_dir}: a run directory names its own network: drop the zenoh flags")
     doc = RunDirectory(args.run_dir).endpoint()
-    args.connect, args.namespace = list(doc["connect"]), doc["namespace"]
+    args.connect, args.namespace, args.tls = list(doc["connect"]), doc["namespace"], doc.get("tls")
     if getattr(args, "run", None) is None:
         args.run = doc["run"]
 

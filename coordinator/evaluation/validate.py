@@ -30,7 +30,7 @@ from coordinator.evaluation.dispatch import EvaluationError, ZenohEvaluator
 from coordinator.evaluation.evaluate import Interrupted, TrialSpec
 from coordinator.results.saved import SavedRuleSet, load_saved
 from coordinator.runs.rundir import RunDirectory
-from shared.protocol import alive_pattern, run_id_for
+from shared.protocol import alive_pattern
 from shared.sim import TrialResult
 
 
@@ -167,8 +167,9 @@ def start_validator(
     timeouts: dict[str, float],
     stop: Callable[[], bool],
     say: Callable[[str], None],
+    run_id: str,
 ) -> Validator:
-    """A :class:`Validator` on workers of ``kind``, over the run's own session."""
+    """A :class:`Validator` on workers of ``kind``, over the run's own session, for run ``run_id``."""
     validator: Validator | None = None
 
     def prefixed(message: str) -> None:
@@ -184,7 +185,7 @@ def start_validator(
         stop=lambda: stop() or (validator is not None and validator.abandoned),
         say=prefixed,
         waiting=f"no {kind} worker alive on {alive_pattern(namespace)}: waiting for one (the run goes on)",
-        run_id=run_id_for(run_dir.path.name),
+        run_id=run_id,
     )
     validator = Validator(run_dir, evaluator, every, say)
     return validator

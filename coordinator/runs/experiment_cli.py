@@ -115,7 +115,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
                 def make_evaluator(config, run):
                     return pool.evaluator(
-                        trial_spec(config), config.run.evaluate_on, max_inflight=1, run_id=run_id(exp, run)
+                        trial_spec(config),
+                        config.run.evaluate_on,
+                        max_inflight=1,
+                        run_id=run_id(exp, run, args),
                     )
 
             jobs = _default_jobs(args, pool)
@@ -164,11 +167,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
-def run_id(exp, run: str) -> str:
-    """The zenoh id of an experiment's run: the experiment directory's name and the run's."""
+def run_id(exp, run: str, args: argparse.Namespace) -> str:
+    """The zenoh id of an experiment's run: the experiment directory's name and the run's (after the
+    coordinator certificate's common name in secure mode)."""
+    from shared import zenoh_config
     from shared.protocol import run_id_for
 
-    return run_id_for(f"{exp.path.name}.{run}")
+    return run_id_for(f"{exp.path.name}.{run}", zenoh_config.run_owner(args))
 
 
 def _once(say):
@@ -204,7 +209,9 @@ class _Hooks:
             "start": c.run.start or c.maze.default_start,
             "generations": c.run.generations,
         }
-        self.publishers[run] = RunPublisher(self.pool.session, self.namespace, run_id(self.exp, run), about)
+        self.publishers[run] = RunPublisher(
+            self.pool.session, self.namespace, run_id(self.exp, run, self.pool.args), about
+        )
 
     def generation(self, run: str, record: dict) -> None:
         self.progress.generation(run, record)

@@ -142,10 +142,9 @@ class RobotBackend:
         self.setup, self.stop, self.say, self.link = setup, stop, say, link
         self._cmd_type = CMD_TYPES[setup.cmd_type]
         self._cmd = link.publisher(setup.cmd, self._cmd_type)
+        self._commanding = threading.RLock()
+        """Held to send a command: no trial's command goes out after a stop's zero (:meth:`halt`)."""
         self._changed = threading.Condition()
-        self._driving = threading.RLock()
-        """Held to publish a command: a stop's flag and its zero are set under it, so no command the
-        trial computed before the stop is published after the zero."""
         self._slots: dict[str, _Slot] = {}
         readings = setup.ranges or (setup.scan,)
         self._reading_topics = readings
@@ -239,7 +238,7 @@ class RobotBackend:
         return f"; laser yaw 0 ({why}; --laser-yaw sets it)"
 
     def _on_stop(self, _sample: zenoh.Sample) -> None:
-        with self._driving:
+        with self._commanding:  # the trial sees the stop before it sends another command
             with self._changed:
                 self._operator_stop = self._hold = True
                 self._ready = False  # a ready sent before the stop does not answer it
@@ -265,15 +264,8 @@ class RobotBackend:
 
     def halt(self) -> None:
         """Publish a zero command that is never dropped (safe from any thread)."""
-        with self._driving, contextlib.suppress(zenoh.ZError):  # the session is closing: nothing to send
+        with self._commanding, contextlib.suppress(zenoh.ZError):  # closing: nothing more can be sent
             self._cmd(self._command(0.0, 0.0), final=True)
-
-    def _drive(self, v: float, w: float) -> None:
-        """Publish the command (v m/s, w rad/s), unless an operator stop came meanwhile."""
-        with self._driving:
-            if self._operator_stop:
-                raise TrialFailed("stopped by the operator")
-            self._cmd(self._command(v, w))
 
     def status(self) -> dict:
         """The info reply's robot fields (docs/protocol.md §6)."""
@@ -555,8 +547,11 @@ class RobotBackend:
                     f"{self._where_cmd()} was commanded: the base does not obey it "
                     "(wrong --cmd or --cmd-type?)"
                 )
-            self._stamp = t
-            self._drive(*out)
+            with self._commanding:
+                if self._operator_stop or self.stop.is_set():
+                    continue  # stopped since the reading: the next wait says so; the robot got its zero
+                self._stamp = t
+                self._cmd(self._command(*out))
             self.control_times.append(time.monotonic() - arrived)
             self.trial_step = trial.steps
         self.halt()

@@ -22,6 +22,9 @@ import zenoh.ext
 
 from shared.ros import messages, names
 
+SERVICE_RETRY = 0.2
+"""s between service calls while nothing serves the service."""
+
 MODES = ("bridge", "rmw", "dds")
 """``--ros``: zenoh-bridge-ros2dds, rmw_zenoh, or a ROS 2 node of its own through rclpy."""
 
@@ -182,17 +185,18 @@ class RosLink:
         where = f"service {self.name(service)} (zenoh key {key})"
 
         def call(timeout: float) -> None:
-            extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
-            asked = time.monotonic()
-            for reply in self.session.get(key, payload=request, timeout=timeout, **extra):
-                if reply.ok is None:
-                    raise ServiceError(f"{where} answered with an error: {reply.err.payload.to_string()}")
-                messages.decode(reply.ok.payload.to_bytes(), messages.EMPTY_RESPONSE, self.name(service))
-                return
-            took = time.monotonic() - asked
-            if took < 0.95 * timeout:  # zenoh ended the call at once: nothing serves the key now
-                raise ServiceError(f"{where} has no server (the call ended unanswered after {took:.2f} s)")
-            raise ServiceError(f"{where} did not answer within {timeout:g} s")
+            deadline = time.monotonic() + timeout
+            while True:  # a get that no server matches ends at once: ask again until the timeout
+                extra = {"attachment": names.attachment(next(sequence), gid)} if gid else {}
+                left = max(deadline - time.monotonic(), 0.001)
+                for reply in self.session.get(key, payload=request, timeout=left, **extra):
+                    if reply.ok is None:
+                        raise ServiceError(f"{where} answered with an error: {reply.err.payload.to_string()}")
+                    messages.decode(reply.ok.payload.to_bytes(), messages.EMPTY_RESPONSE, self.name(service))
+                    return
+                if time.monotonic() >= deadline - SERVICE_RETRY:
+                    raise ServiceError(f"{where} did not answer within {timeout:g} s (nothing serves it)")
+                time.sleep(SERVICE_RETRY)
 
         return call
 
