@@ -6,7 +6,8 @@ generation makes the generation's own best too noisy to read); a run that
 stopped early (until_adequate, target_fitness) keeps its last value. The ECDF is
 the run-length distribution of evolutionary-computation benchmarking (COCO,
 IOHprofiler): the fraction of an arm's runs that had found an adequate rule set
-within x trials; runs that never did keep it below 1.
+within x trials; runs that never did keep it below 1. An arm none of whose runs
+got there is drawn along 0 (the y-axis starts below it) and named so in the legend.
 """
 
 from __future__ import annotations
@@ -26,22 +27,21 @@ def _groups(arms: dict) -> dict[str, list]:
     groups: dict[str, list] = {}
     for arm in arms.values():
         if arm.runs:
-            c = arm.config
-            groups.setdefault(f"{c.maze.name}/{c.run.start or c.maze.default_start}", []).append(arm)
+            groups.setdefault(f"{arm.figures.maze}/{arm.figures.start}", []).append(arm)
     return groups
 
 
 def best_distance_curves(arm) -> tuple[np.ndarray, np.ndarray]:
     """(runs, generation limit) best-so-far D after each generation, forward-filled; and the trials
     spent by each generation."""
-    limit = max(arm.config.run.generations, max(len(r.records) for r in arm.runs))
-    d = np.empty((len(arm.runs), limit))
-    for i, run in enumerate(arm.runs):
-        values = np.maximum.accumulate([rec["best_distance"] for rec in run.records])
+    f = arm.figures
+    limit = max(f.generation_limit, max(len(r.generation_best) for r in f.runs))
+    d = np.empty((len(f.runs), limit))
+    for i, run in enumerate(f.runs):
+        values = np.maximum.accumulate(run.generation_best)
         d[i, : len(values)] = values
         d[i, len(values) :] = values[-1]
-    per_generation = getattr(arm.config.engine, "population", 1)
-    return d, per_generation * np.arange(1, limit + 1)
+    return d, f.trials_per_generation * np.arange(1, limit + 1)
 
 
 def save_figures(path: Path, arms: dict) -> list[str]:
@@ -57,7 +57,7 @@ def save_figures(path: Path, arms: dict) -> list[str]:
             q1, med, q3 = np.percentile(d, [25, 50, 75], axis=0)
             gens = np.arange(1, d.shape[1] + 1)
             for ax, x in ((ax_g, gens), (ax_t, trials)):
-                (line,) = ax.plot(x, med, label=f"{arm.name} ({len(arm.runs)} runs)")
+                (line,) = ax.plot(x, med, label=f"{arm.figures.label} ({len(arm.runs)} runs)")
                 ax.fill_between(x, q1, q3, color=line.get_color(), alpha=0.2, lw=0)
         ax_g.set_xlabel("generations")
         ax_t.set_xlabel("trials (log)")
@@ -80,10 +80,13 @@ def save_figures(path: Path, arms: dict) -> list[str]:
             top = max(top, budget[-1])
             x = np.concatenate([[1], reached, [budget[-1]]])
             y = np.concatenate([[0], np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
-            ax.step(x, y, where="post", label=f"{arm.name} ({len(reached)}/{len(arm.runs)})")
+            label = f"{arm.figures.label} ({len(reached)}/{len(arm.runs)}"
+            label += ": none adequate)" if not len(reached) else ")"
+            style = {"lw": 2.5, "ls": "--", "marker": "|", "markevery": [-1]} if not len(reached) else {}
+            ax.step(x, y, where="post", label=label, clip_on=False, **style)
         ax.set_xscale("log")
         ax.set_xlim(1, top)
-        ax.set_ylim(0, 1.02)
+        ax.set_ylim(-0.04, 1.02)  # an arm with no adequate run is drawn along 0, clear of the axis
         ax.set_xlabel("trials (log)")
         ax.set_ylabel("fraction of runs adequate")
         ax.set_title(f"{title}: trials to first adequate (ECDF)")

@@ -1,48 +1,50 @@
-"""report.md: the report.json document as tables a person reads."""
+"""report.md: the report.json document as tables a person reads, in one number format
+(:mod:`coordinator.results.numbers`)."""
 
 from __future__ import annotations
 
-
-def _num(x, digits: int = 2) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, int) or float(x).is_integer():
-        return f"{x:g}" if abs(x) < 1e6 else f"{x:.0f}"
-    return f"{x:.{digits}f}"
-
-
-def _iqr(pair) -> str:
-    return "—" if pair is None or pair == [None, None] else f"{_num(pair[0])}–{_num(pair[1])}"
+from coordinator.results.numbers import count, metres, pvalue, share, spread
 
 
 def _p(test: dict | None) -> str:
-    if test is None:
-        return "—"
-    p = test["p"]
-    return f"{p:.2g}" if p >= 0.001 else f"{p:.1e}"
+    return "—" if test is None else pvalue(test["p"])
+
+
+def _cell(text: str) -> str:
+    """Text for a markdown table cell: a | would end the cell."""
+    return text.replace("|", "\\|")
+
+
+def _algorithm(a: dict) -> str:
+    return a["algorithm"] if a["credit"] is None else f"{a['algorithm']}, credit {a['credit']}"
 
 
 def arms_table(arms: dict) -> list[str]:
     lines = [
-        "| arm | runs | adequate (95 % CI) | generations to adequate, median (IQR) | "
-        "trials to adequate, median (IQR) | final best D m, median (IQR) | best-ever D m | "
-        "best-ever survival s | active rules | large-turn rules | lost adequate |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| arm | algorithm | maze/start | generation limit | trials a generation | trial budget | runs | "
+        "adequate (95 % CI) | generations to adequate | trials to adequate | final best D (m) | "
+        "best-ever D (m) | best-ever survival (s) | active rules (distinct) | large-turn rules (distinct) "
+        "| lost adequate |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, a in arms.items():
+        settings = (
+            f"| {name} | {_algorithm(a)} | {a['maze']}/{a['start']} | {a['generation_limit']} | "
+            f"{a['trials_per_generation']} | {a['trial_budget']} |"
+        )
         if a["state"] == "failed" and not a["runs"]:
-            lines.append(f"| {name} | failed: {_cell(a['error'])} |" + " |" * 9)
+            lines.append(f"{settings} failed: {_cell(a['error'])} |" + " |" * 8)
             continue
-        ci = a["adequate_fraction_ci95"]
-        frac = f"{a['adequate_runs']}/{a['runs']} ({ci[0]:.2f}–{ci[1]:.2f})" if ci is not None else "—"
         runs = f"{a['runs']}/{a['runs_planned']}" + (f" (failed: {_cell(a['error'])})" if a["error"] else "")
         lines.append(
-            f"| {name} | {runs} | {frac} | {_num(a['median_generations_to_adequate'])} "
-            f"({_iqr(a['generations_to_adequate_iqr'])}) | {_num(a['median_trials_to_adequate'])} "
-            f"({_iqr(a['trials_to_adequate_iqr'])}) | {_num(a['median_best_distance'])} "
-            f"({_iqr(a['best_distance_iqr'])}) | {_num(a['median_best_ever_distance'])} | "
-            f"{_num(a['median_best_ever_survival'], 1)} ({a['best_ever_survived_runs']} full) | "
-            f"{_num(a['median_active_rules'])} | {_num(a['median_large_turn_rules'])} | "
+            f"{settings} {runs} | {share(a['adequate_runs'], a['runs'])} | "
+            f"{spread(a['median_generations_to_adequate'], a['generations_to_adequate_iqr'])} | "
+            f"{spread(a['median_trials_to_adequate'], a['trials_to_adequate_iqr'])} | "
+            f"{spread(a['median_best_distance'], a['best_distance_iqr'], metres)} | "
+            f"{spread(a['median_best_ever_distance'], a['best_ever_distance_iqr'], metres)} | "
+            f"{count(a['median_best_ever_survival'])} ({a['best_ever_survived_runs']} full) | "
+            f"{count(a['median_active_rules'])} ({count(a['median_distinct_active_rules'])}) | "
+            f"{count(a['median_large_turn_rules'])} ({count(a['median_distinct_large_turn_rules'])}) | "
             f"{a['lost_adequate_runs']} |"
         )
     return lines
@@ -62,17 +64,34 @@ def comparisons_table(comparisons: list[dict]) -> list[str]:
     return lines
 
 
-def _cell(text: str) -> str:
-    """Text for a markdown table cell: a | would end the cell."""
-    return text.replace("|", "\\|")
-
-
 def claims_table(claims: list[dict]) -> list[str]:
-    lines = ["| § | claim (quoted) | measured | rule | verdict |", "|---|---|---|---|---|"]
+    lines = [
+        "| claim | § | the paper's words | measures | Mich1 credit | measured | rule | verdict |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for c in claims:
-        cells = [c["section"], f"“{c['quote']}”", c["measured"], c["rule"], f"**{c['verdict']}**"]
+        cells = [
+            c["key"], c["section"], f"“{c['quote']}”", c["measures"], c["credit"] or "—", c["measured"],
+            c["rule"], f"**{c['verdict']}**",
+        ]  # fmt: skip
         lines.append("| " + " | ".join(map(_cell, cells)) + " |")
     return lines
+
+
+def verdict_summary(claims: list[dict]) -> str:
+    """One line: how many claims got each verdict, the Pitt1-only claims apart from each Mich1 credit's."""
+    by_credit: dict[str, dict[str, int]] = {}
+    for c in claims:
+        counts = by_credit.setdefault(
+            "Pitt1 only" if c["credit"] is None else f"Mich1 credit {c['credit']}", {}
+        )
+        counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    return (
+        "; ".join(
+            f"{who}: " + ", ".join(f"{n} {v}" for v, n in counts.items()) for who, counts in by_credit.items()
+        )
+        + "."
+    )
 
 
 def markdown(doc: dict, figures: list[str]) -> str:
@@ -84,16 +103,22 @@ def markdown(doc: dict, figures: list[str]) -> str:
         + ("" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", not contiguous")
         + "). Rebuild with `animat report DIR`.",
         "",
+    ]
+    if doc["warnings"]:
+        out += ["**Too few runs.**", "", *[f"- {w}" for w in doc["warnings"]], ""]
+    out += [
         "## Arms",
         "",
         *arms_table(doc["arms"]),
         "",
-        "Adequate: the run held an adequate trial in some generation; the interval is Clopper–Pearson's "
-        "exact 95 % CI. Generations to adequate count up to and including the first adequate one; "
-        "a run that never got there counts as infinite, so a median is — when more than half never did. "
-        "Final best D: the last generation's best. Best-ever: the run's best rule set (best.json), its "
-        "survival (s; full = the whole trial), its active rules (fired above the cut-off) and the active "
-        "ones with |θ| ≥ π/2. Lost adequate: reached adequate, and the last generation held none.",
+        "Trial budget: generation limit × trials a generation, the most a run can spend. Adequate: the run "
+        "held an adequate trial in some generation; the interval is Clopper–Pearson's exact 95 % CI. "
+        "Medians with the interquartile range in brackets. Generations to adequate count up to and "
+        "including the first adequate one; a run that never got there counts as infinite, so a median or "
+        "quartile is never when more than that share never did. Final best D: the last generation's best. "
+        "Best-ever: the run's best rule set (best.json), its survival (s; full = the whole trial), its "
+        "active rules (fired above the cut-off) and the active ones with |θ| ≥ π/2, distinct rules in "
+        "brackets. Lost adequate: reached adequate, and the last generation held none.",
         "",
     ]
     if doc["comparisons"]:
@@ -106,8 +131,20 @@ def markdown(doc: dict, figures: list[str]) -> str:
             "generations and trials to adequate (never = ∞, ranked last) and on final best D.",
             "",
         ]
-    if "claims" in doc:
-        out += ["## The paper's claims", "", *claims_table(doc["claims"]), ""]
+    if doc.get("claims"):
+        out += [
+            "## The paper's claims",
+            "",
+            verdict_summary(doc["claims"]),
+            "",
+            *claims_table(doc["claims"]),
+            "",
+            f"Directional claims are tested one-sided at α = {doc['alpha']:g}; P(a > b) is the "
+            "common-language effect size (ties count half). *Untestable here*: both arms on a floor (no "
+            "adequate run and every final best D below the fit level) or ceiling, or too few runs for any "
+            "test to reach significance. *Untested*: an arm the claim needs is missing.",
+            "",
+        ]
     if figures:
         out += ["## Figures", ""]
         out += [f"![{name}]({name})" for name in figures]
