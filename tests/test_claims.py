@@ -491,6 +491,8 @@ def test_claims_are_chosen_by_the_arms_not_the_experiments_name():
     c5 = next(r for r in judge_all(arms) if r["key"] == "C5")
     assert c5["verdict"] == UNTESTED and "pitt1 on warehouse/open" in c5["measured"]
     assert judge_all({"x": arm("pitt1-x", X, runs(), population=7)}) == []
+    paper_keys = {r["key"] for r in judge_all(_spec_arms("paper"))}
+    assert not any(k.startswith("P") for k in paper_keys)  # no varied setting in paper: no parameter claim
 
 
 def test_a_claim_lists_its_quote_rule_and_arms():

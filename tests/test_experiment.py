@@ -12,7 +12,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from coordinator.results.report import proportion_ci, quantiles
+from coordinator.results.report import small_sample_warnings
+from coordinator.results.stats import proportion_ci, quantiles
+from coordinator.results.summary import ArmFigures, RunSummary
 from coordinator.runs import experiment_spec
 from tests.helpers import animat, rest_of_output, spawn
 
@@ -117,9 +119,12 @@ def test_bad_spec_fails_before_any_work(tmp_path):
 
 def test_builtin_specs_hold_the_papers_arms():
     paper = experiment_spec.load("paper")
-    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 6
+    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 9
     limits = {a.name: a.config(1).run.generations for a in paper.arms}
     assert limits["pitt1-corridor"] == 50 and limits["mich1-warehouse-closed"] == 200
+    credits = {a.name: a.config(1).engine.credit for a in paper.arms if a.name.startswith("mich1")}
+    assert sorted(credits.values()) == ["paper"] * 3 + ["zcs"] * 3
+    assert credits["mich1-paper-credit-warehouse-closed"] == "paper" and credits["mich1-corridor"] == "zcs"
     assert paper.arm("mich1-warehouse-open").config(3).run.start == "open"
     params = experiment_spec.load("paper-params")
     engines = {a.name: a.config(1).engine for a in params.arms}
@@ -162,7 +167,10 @@ def test_report_has_the_keys_and_animat_report_rebuilds_it(tmp_path):
     assert "report.json" in out and report(tmp_path / "exp") == doc
     for figure in ("best_distance.png", "trials_to_adequate.png"):
         assert (tmp_path / "exp" / figure).stat().st_size > 10_000
-    assert "| pitt1-corridor | 2/2 |" in (tmp_path / "exp/report.md").read_text()
+    md = (tmp_path / "exp/report.md").read_text()
+    assert "| pitt1-corridor | pitt1 | corridor/left | 3 | 6 | 18 | 2/2 |" in md
+    assert "| mich1-corridor | mich1, credit zcs | corridor/left | 6 | 1 | 6 | 2/2 |" in md
+    assert "**Too few runs.**" in md and "no test can reach p < 0.05" in md
 
 
 @pytest.mark.slow
@@ -234,8 +242,27 @@ def test_quantiles_treat_never_as_infinite_and_ci_is_clopper_pearson():
     assert (lo, hi) == pytest.approx((0.5634, 0.9427), abs=1e-4)
 
 
+def _runs(n: int) -> tuple[RunSummary, ...]:
+    return tuple(RunSummary(f"r{i}", i, (1.0,)) for i in range(n))
+
+
+def _figures(name: str, n: int) -> ArmFigures:
+    return ArmFigures(name, "pitt1", "corridor", "left", 50, 40, 2.26, runs=_runs(n))
+
+
+@pytest.mark.parametrize(
+    "n_a, n_b, warned", [(3, 3, True), (2, 3, True), (2, 20, False), (4, 4, False), (20, 20, False)]
+)
+def test_small_sample_warning_where_no_test_can_reach_significance(n_a, n_b, warned):
+    arms = {"a": _figures("a", n_a), "b": _figures("b", n_b)}
+    warnings = small_sample_warnings(arms, (("a", "b"),))
+    assert bool(warnings) == warned
+    if warned:
+        assert warnings[0].startswith(f"a against b: with {n_a} and {n_b} runs no test can reach p < 0.05")
+
+
 @pytest.mark.slow
-def test_paper_claims_table_quotes_measures_and_judges_each_claim(tmp_path):
+def test_paper_claims_are_judged_on_real_runs_for_both_mich1_credits(tmp_path):
     from coordinator.evaluation.evaluate import InProcessEvaluator
     from coordinator.results.report import write_report
     from coordinator.runs.evolve import StopFlag, trial_spec
@@ -245,17 +272,20 @@ def test_paper_claims_table_quotes_measures_and_judges_each_claim(tmp_path):
         (experiment_spec.BUILTIN_DIR / "paper.toml")
         .read_text()
         .replace("seeds = 20", "seeds = 2")
-        .replace('"pitt1"\n', '"pitt1"\ngenerations = 2\nconfig = { pitt1 = { population = 4 } }\n')
-        .replace(
-            '"mich1"\n', '"mich1"\ngenerations = 46\nconfig = { mich1 = { rules = 40, parents = 10 } }\n'
-        )
+        .replace('"pitt1"\n', '"pitt1"\ngenerations = 2\n')
+        .replace('algorithm = "mich1"\n', 'algorithm = "mich1"\ngenerations = 46\n')
     )
     exp = Experiment.create(tmp_path / "exp", experiment_spec.parse(small, "paper.toml"))
     run_all(exp, lambda c: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
     write_report(exp.path, figures=False)
-    claims = report(exp.path)["claims"]
-    assert len(claims) == 12
-    for c in claims:
-        assert c["verdict"] in ("reproduced", "not reproduced", "contradicted")
-        assert c["section"].startswith("§") and c["quote"] and c["measured"] != "—" and c["rule"]
-    assert "| §5 | “Either of the two architectures" in (exp.path / "report.md").read_text()
+    doc = report(exp.path)
+    rows = {(c["key"], c["credit"]): c for c in doc["claims"]}
+    assert ("C2", "zcs") in rows and ("C2", "paper") in rows and ("C1c", None) in rows
+    assert rows[("C2", "paper")]["arms"]["mich1"] == "mich1-paper-credit-corridor"
+    assert not any(c["measured"].startswith("missing arm") for c in doc["claims"])
+    assert rows[("C4c", None)]["verdict"] == "untested"  # 2 generations: no generation 8
+    open_runs = doc["arms"]["mich1-warehouse-open"]["per_run"].values()
+    assert all(isinstance(r["closed_start_adequate"], bool) for r in open_runs)  # replayed from closed
+    assert doc["warnings"]
+    md = (exp.path / "report.md").read_text()
+    assert "| C2 | abstract, §6 | “In simpler environments Mich1" in md and "| paper |" in md

@@ -85,16 +85,39 @@ def _records(fitness: list[float], per_generation: int) -> list[dict]:
     ]  # fmt: skip
 
 
-def test_fitness_plot_has_a_title_legends_on_both_panels_and_best_so_far():
+def test_fitness_plot_has_a_title_legends_beside_the_panels_and_best_so_far():
     swings = [3.0, 6.0, 2.0, 7.0, 1.0, 5.0]  # Mich1's one trial a generation goes up and down
-    fig = fitness_figure({"pitt1-run": _records([2.0, 4.0, 4.0, 5.0], 40), "mich1-run": _records(swings, 1)})
+    fig = fitness_figure({"pitt1-run": _records([2.0, 4.0, 4.0, 5.0], 1), "mich1-run": _records(swings, 1)})
     assert "pitt1-run" in fig._suptitle.get_text() and "mich1-run" in fig._suptitle.get_text()
     left, right = fig.axes
-    assert left.get_legend() is not None and right.get_legend() is not None
-    assert [t.get_text() for t in left.get_legend().get_texts()] == ["pitt1-run", "mich1-run"]
-    series = [t.get_text() for t in right.get_legend().get_texts()]
-    assert "best so far" in series and "the generation's one trial" in series
+    runs, series = fig.legends
+    assert [t.get_text() for t in runs.get_texts()] == ["pitt1-run", "mich1-run"]
+    assert "best so far" in [t.get_text() for t in series.get_texts()]
+    assert "the generation's one trial" in [t.get_text() for t in series.get_texts()]
+    fig.canvas.draw()
+    for legend in fig.legends:
+        box = legend.get_window_extent()
+        assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes), "a legend covers a panel"
+    assert not runs.get_window_extent().overlaps(series.get_window_extent())
     drawn = [list(line.get_ydata()) for line in left.lines]
     assert [3.0, 6.0, 6.0, 7.0, 7.0, 7.0] in drawn and swings in drawn  # best so far, and each trial's D
     assert [1.5, 3.0, 1.0, 3.5, 0.5, 2.5] not in drawn  # no mean of a single trial
     plt.close(fig)
+
+
+def test_runs_of_different_lengths_get_a_row_each_on_their_own_axes():
+    short, long = (
+        _records([1.0 + g for g in range(20)], 40),
+        _records([0.5 + 0.01 * g for g in range(200)], 1),
+    )
+    fig = fitness_figure({"pitt1-run": short, "mich1-run": long})
+    assert len(fig.axes) == 4
+    (gen_a, trials_a), (gen_b, trials_b) = fig.axes[:2], fig.axes[2:]
+    assert gen_a.get_xlim()[1] < 25 and gen_b.get_xlim()[1] > 190  # each run fills its own panel
+    assert trials_a.get_xlim()[1] > 790 and trials_b.get_xlim()[1] < 220
+    assert gen_a.get_ylim() == gen_b.get_ylim()  # D still compares across runs
+    assert [gen_a.get_title(loc="left"), gen_b.get_title(loc="left")] == ["pitt1-run", "mich1-run"]
+    plt.close(fig)
+    same = fitness_figure({"a": _records([1.0] * 20, 40), "b": _records([2.0] * 30, 40)})
+    assert len(same.axes) == 2  # within 2x: one shared row
+    plt.close(same)

@@ -6,8 +6,9 @@ a maze from a start, with the engine settings the claim varies; unnamed ones at
 Tables 2 and 3's values) and its judge: a pure function from those arms'
 :class:`~coordinator.results.summary.ArmFigures` to (verdict, measured figures).
 
-:func:`judge_all` picks the claims by the arms an experiment has: a claim one of
-whose arms the experiment holds is judged; one it holds only some of is
+:func:`judge_all` picks the claims by the arms an experiment has (:func:`chosen`):
+a claim one of whose arms the experiment holds (for a claim that varies a
+setting, one of those varied) is judged; one it holds only some of is
 *untested*, naming the arms missing. A claim with Mich1 arms is judged once for
 each Mich1 credit the experiment ran.
 
@@ -765,21 +766,30 @@ def judge_claim(claim: Claim, arms: dict[str, ArmFigures], credit: str | None = 
     return {**row, "verdict": verdict, "measured": measured}
 
 
+def chosen(claim: Claim, arms: dict[str, ArmFigures]) -> bool:
+    """Whether an experiment with ``arms`` is about ``claim``: it holds one of the claim's arms and,
+    if the claim varies a setting, one of the arms with that setting varied."""
+
+    def holds(roles) -> bool:
+        return any(r.matches(a) for r in roles for a in arms.values())
+
+    varied = [r for r in claim.roles.values() if r.settings]
+    return holds(claim.roles.values()) and (not varied or holds(varied))
+
+
 def judge_all(arms: dict[str, ArmFigures], claims: Sequence[Claim] = CLAIMS) -> list[dict]:
-    """Every claim one of whose arms ``arms`` holds, judged once per Mich1 credit it ran."""
+    """Every claim :func:`chosen` for ``arms``, judged once per Mich1 credit they ran."""
     out = []
     for claim in claims:
-        if not any(r.matches(a) for r in claim.roles.values() for a in arms.values()):
+        if not chosen(claim, arms):
             continue
-        credits = sorted(
-            {
-                a.credit
-                for r in claim.roles.values()
-                if r.algorithm == "mich1"
-                for a in arms.values()
-                if r.matches(a)
-            }
-        )
-        for credit in credits or [None]:
+        credits = {
+            a.credit
+            for r in claim.roles.values()
+            if r.algorithm == "mich1"
+            for a in arms.values()
+            if r.matches(a)
+        }
+        for credit in sorted(credits) or [None]:
             out.append(judge_claim(claim, arms, credit))
     return out

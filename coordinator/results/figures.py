@@ -203,11 +203,24 @@ def draw_reality_gap(ax, label: str, colour, validations: list[dict]) -> None:
     ax.plot(x, robot, "s--", color=colour, lw=1, label=f"{label} robot D")
 
 
+LENGTH_RATIO = 2
+"""Runs whose lengths (generations or trials) differ by more than this factor get a row of panels
+each: on one shared axis the shorter would shrink to a sliver of it."""
+
+
 def save_fitness_figure(
     runs: dict[str, list[dict]], path: str | Path, validations: dict[str, list[dict]] | None = None
 ) -> Path:
-    """:func:`fitness_figure` to an image file."""
-    return _save(fitness_figure(runs, validations), path)
+    """:func:`fitness_figure` to an image file (grown to hold the legends beside the panels)."""
+    return _save(fitness_figure(runs, validations), path, tight=True)
+
+
+def _spans_differ(runs: dict[str, list[dict]]) -> bool:
+    for key in ("generation", "evaluations"):
+        spans = [max(r[key] for r in records) + 1 for records in runs.values()]
+        if max(spans) > LENGTH_RATIO * min(spans):
+            return True
+    return False
 
 
 def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict]] | None = None):
@@ -215,6 +228,9 @@ def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict
 
     Each run: its best so far (thick), and each generation's best / mean / worst; a run that
     spends one trial a generation (Mich1) has one per-generation series, that trial's D.
+    Runs of lengths that differ more than LENGTH_RATIO-fold get a row each (the D axis shared), so
+    a short run is as readable as a long one; else they share one row of panels. The legends sit
+    beside the panels, never over a line.
     validations: per run label, its validation records; if any, a third panel draws the reality gap.
     """
     plt = _pyplot()
@@ -222,10 +238,15 @@ def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict
 
     validations = {label: v for label, v in (validations or {}).items() if v}
     panels = 3 if validations else 2
-    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4.4), dpi=100, sharey=True)
+    rows = len(runs) if len(runs) > 1 and _spans_differ(runs) else 1
+    fig, grid = plt.subplots(
+        rows, panels, figsize=(5 * panels, 4.4 if rows == 1 else 2.8 * rows), dpi=100, sharey=True,
+        squeeze=False,
+    )  # fmt: skip
     colours = plt.get_cmap("tab10")
     one_trial = False
-    for i, records in enumerate(runs.values()):
+    for i, (label, records) in enumerate(runs.items()):
+        axes = grid[i if rows > 1 else 0]
         colour = colours(i % 10)
         best_so_far = np.maximum.accumulate([r["best"] for r in records])
         single = all(r.get("evaluations_in_generation", 2) == 1 for r in records)
@@ -239,9 +260,16 @@ def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict
             ax.plot(x, [r["best"] for r in records], color=colour, lw=0.9)
             ax.plot(x, [r["mean"] for r in records], color=colour, lw=0.9, ls="--")
             ax.plot(x, [r["worst"] for r in records], color=colour, lw=0.8, ls=":")
-    axes[0].set_xlabel("generation")
-    axes[1].set_xlabel("fitness evaluations (trials)")
-    axes[0].set_ylabel("fitness D (m)")
+        if rows > 1:
+            axes[0].set_title(label, fontsize=9, loc="left")
+        if label in validations:
+            draw_reality_gap(axes[2], label, colour, validations[label])
+    for axes in grid:
+        axes[0].set_ylabel("fitness D (m)")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+    grid[-1][0].set_xlabel("generation")
+    grid[-1][1].set_xlabel("fitness evaluations (trials)")
     run_keys = [Line2D([], [], color=colours(i % 10), lw=2, label=label) for i, label in enumerate(runs)]
     series = [
         Line2D([], [], color="0.3", lw=2, label="best so far"),
@@ -251,17 +279,24 @@ def fitness_figure(runs: dict[str, list[dict]], validations: dict[str, list[dict
     ]
     if one_trial:
         series.append(Line2D([], [], color="0.3", lw=0.7, alpha=0.45, label="the generation's one trial"))
-    axes[0].legend(handles=run_keys, fontsize=7, loc="best", title="run", title_fontsize=7)
-    axes[1].legend(handles=series, fontsize=7, loc="best", title="series", title_fontsize=7)
     if validations:
-        for i, label in enumerate(runs):
-            if label in validations:
-                draw_reality_gap(axes[2], label, colours(i % 10), validations[label])
-        axes[2].set_xlabel("generation")
-        axes[2].set_title("reality gap: the best rule set, simulator D and robot D", fontsize=9)
-        axes[2].legend(fontsize=7, loc="lower right")
-    for ax in axes:
-        ax.grid(alpha=0.3)
+        grid[-1][2].set_xlabel("generation")
+        grid[0][2].set_title("reality gap: the best rule set, simulator D and robot D", fontsize=9)
+        series += [
+            Line2D([], [], color="0.3", marker="o", lw=1.5, label="sim D (validation)"),
+            Line2D([], [], color="0.3", marker="s", ls="--", lw=1, label="robot D (validation)"),
+        ]
     fig.suptitle(f"fitness of {', '.join(runs)}", fontsize=10)
     fig.tight_layout()
+    top = grid[0][-1].get_position()
+    keys = fig.legend(
+        handles=run_keys, fontsize=7, title="run", title_fontsize=7, loc="upper left",
+        bbox_to_anchor=(top.x1 + 0.01, top.y1),
+    )  # fmt: skip
+    fig.canvas.draw()
+    below = keys.get_window_extent().transformed(fig.transFigure.inverted())
+    fig.legend(
+        handles=series, fontsize=7, title="series", title_fontsize=7, loc="upper left",
+        bbox_to_anchor=(top.x1 + 0.01, below.y0 - 0.02),
+    )  # fmt: skip
     return fig

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from coordinator.results import stats
 from coordinator.results.claims import judge_all
-from coordinator.results.summary import ArmRuns, RunSummary, collect
+from coordinator.results.summary import ArmFigures, ArmRuns, RunSummary, collect
 from coordinator.runs.experiment import Experiment
 from coordinator.runs.rundir import atomic_write
 
@@ -90,7 +90,7 @@ def compare(name_a: str, a: tuple[RunSummary, ...], name_b: str, b: tuple[RunSum
     }
 
 
-def small_sample_warnings(arms: dict[str, ArmRuns], pairs) -> list[str]:
+def small_sample_warnings(arms: dict[str, ArmFigures], pairs: tuple[tuple[str, str], ...]) -> list[str]:
     """A line for each compared pair whose run counts let no test reach p < ALPHA."""
     out = []
     for a, b in pairs:
@@ -110,15 +110,16 @@ def small_sample_warnings(arms: dict[str, ArmRuns], pairs) -> list[str]:
 
 def build(exp: Experiment, arms: dict[str, ArmRuns]) -> dict:
     """report.json's document, from the experiment and its :func:`collect`-ed arms."""
+    figures = {name: a.figures for name, a in arms.items()}
     doc = {
         "experiment": exp.name,
         "seeds": list(exp.seeds),
         "alpha": stats.ALPHA,
         "arms": {name: arm_statistics(a) for name, a in arms.items()},
         "comparisons": [compare(a, arms[a].runs, b, arms[b].runs) for a, b in exp.compare],
-        "warnings": small_sample_warnings(arms, exp.compare),
+        "warnings": small_sample_warnings(figures, exp.compare),
     }
-    claims = judge_all({name: a.figures for name, a in arms.items()})
+    claims = judge_all(figures)
     if claims:
         doc["claims"] = claims
     return doc
