@@ -37,7 +37,6 @@ NOT_REPRODUCED = "not reproduced"
 CONTRADICTED = "contradicted"
 UNTESTABLE = "untestable here"
 UNTESTED = "untested"
-VERDICTS = (REPRODUCED, NOT_REPRODUCED, CONTRADICTED, UNTESTABLE, UNTESTED)
 
 PAPER_SETTINGS = {"pitt1": {"population": 40, "rules": 50}, "mich1": {"rules": 200, "parents": 50}}
 """Tables 2 and 3: the settings of an arm a claim needs, unless the claim varies them."""
@@ -196,7 +195,7 @@ def _reading_text(r: Reading, which: str) -> str:
     return f"{r.text}, one-sided p = {pvalue(test.p)}, {test.effect}"
 
 
-def gain_verdict(a: ArmFigures, b: ArmFigures, worse: bool = False) -> tuple[str, str, list[Reading]]:
+def gain_verdict(a: ArmFigures, b: ArmFigures, worse: bool = False) -> Verdict:
     """ "a performs better (worse: worse) than b": reproduced if a testable measure shows it
     significantly and none significantly the other way; contradicted if one shows the other way;
     untestable here if no measure is testable; else not reproduced."""
@@ -206,12 +205,12 @@ def gain_verdict(a: ArmFigures, b: ArmFigures, worse: bool = False) -> tuple[str
     tests_against = [getattr(r, against) for r in rs]
     text = "; ".join(_reading_text(r, wanted) for r in rs)
     if all(t is None for t in tests_for):
-        return UNTESTABLE, text, rs
+        return UNTESTABLE, text
     if any(t is not None and t.significant() for t in tests_against):
-        return CONTRADICTED, text, rs
+        return CONTRADICTED, text
     if any(t is not None and t.significant() for t in tests_for):
-        return REPRODUCED, text, rs
-    return NOT_REPRODUCED, text, rs
+        return REPRODUCED, text
+    return NOT_REPRODUCED, text
 
 
 def no_gain_verdict(a: ArmFigures, b: ArmFigures) -> Verdict:
@@ -348,7 +347,7 @@ def closed_in_never_surmounted(arms: dict[str, ArmFigures]) -> Verdict:
 
 
 def harder_for_mich1(arms: dict[str, ArmFigures]) -> Verdict:
-    verdict, text, _ = gain_verdict(arms["pitt1"], arms["mich1"])
+    verdict, text = gain_verdict(arms["pitt1"], arms["mich1"])
     return verdict, f"a = Pitt1, b = Mich1: {text}"
 
 
@@ -431,7 +430,7 @@ def smaller_rule_sets(arms: dict[str, ArmFigures]) -> Verdict:
     fr = [_adequate(arms[n].runs) / len(arms[n].runs) for n in names]
     ds = [_median_d(arms[n]) for n in names]
     monotone = fr[0] >= fr[1] >= fr[2] and ds[0] >= ds[1] >= ds[2]
-    verdict, text, _ = gain_verdict(arms["rules-10"], arms["rules-50"], worse=True)
+    verdict, text = gain_verdict(arms["rules-10"], arms["rules-50"], worse=True)
     steps = "; ".join(
         f"{n.split('-')[1]} rules: adequate {fr[i]:.2f}, final best D {metres(ds[i])}"
         for i, n in enumerate(names)
@@ -487,13 +486,13 @@ def more_volatile(arms: dict[str, ArmFigures]) -> Verdict:
 
 
 def detrimental(arms: dict[str, ArmFigures]) -> Verdict:
-    verdict, text, _ = gain_verdict(arms["rules-100"], arms["paper"], worse=True)
+    verdict, text = gain_verdict(arms["rules-100"], arms["paper"], worse=True)
     return verdict, text
 
 
 def slight_improvement(arms: dict[str, ArmFigures]) -> Verdict:
     a, b = arms["rules-400"], arms["paper"]
-    verdict, text, _ = gain_verdict(a, b)
+    verdict, text = gain_verdict(a, b)
     ma, mb = _median_d(a), _median_d(b)
     text += f"; gain in median final best D {ma - mb:+.2f} m (linear: +{mb:.2f} m)"
     if verdict == REPRODUCED and ma - mb >= mb:

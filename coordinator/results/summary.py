@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.results.stats import finite
 from coordinator.runs import config as run_config
 from coordinator.runs.config import RunConfig
 from coordinator.runs.experiment import Experiment
@@ -72,8 +73,8 @@ class RunSummary:
         return {
             "seed": self.seed,
             "generations": len(self.generation_best),
-            "generations_to_adequate": _finite(self.generations_to_adequate),
-            "trials_to_adequate": _finite(self.trials_to_adequate),
+            "generations_to_adequate": finite(self.generations_to_adequate),
+            "trials_to_adequate": finite(self.trials_to_adequate),
             "best_distance": self.best_distance,
             "best_ever_distance": self.best_ever_distance,
             "best_ever_survival": self.best_ever_survival,
@@ -85,10 +86,6 @@ class RunSummary:
             "closed_start_adequate": self.closed_start_adequate,
             "survived_at_generation_8": self.survived_at_generation,
         }
-
-
-def _finite(x: float) -> float | None:
-    return None if not math.isfinite(x) else x
 
 
 @dataclass(frozen=True)
