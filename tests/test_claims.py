@@ -74,6 +74,7 @@ def arm(
         generation_limit=limit or (50 if algorithm == "pitt1" else 200),
         trials_per_generation=base.get("population", 1) if algorithm == "pitt1" else 1,
         fit_distance=FIT[maze],
+        diagonal=FIT[maze] / 0.4,
         credit=credit if algorithm == "mich1" else None,
         settings=base,
         runs=rs,
@@ -229,23 +230,25 @@ def test_c6_counts_distinct_rules_and_shows_the_duplicates():
 # --- warehouse: C3, C4a..C4d, C5 ---------------------------------------------------------------------
 
 
-def _curve(first_fit: int | None, length: int = 60, level: float = 6.0) -> list[float]:
-    return [1.0 if first_fit is None or g < first_fit else level for g in range(length)]
+def _curve(first_fit: int | None, length: int = 60, level: float = 9.0) -> list[float]:
+    # before: 6 m, above the adequate D (5.66 m) as a straight run east is, but not highly fit
+    return [6.0 if first_fit is None or g < first_fit else level for g in range(length)]
 
 
-def test_c3_generation_at_which_each_first_is_highly_fit():
+def test_c3_highly_fit_by_the_papers_generations():
     def arms(pitt1_first, mich1_first):
         return [
             arm("pitt1-o", "warehouse/open", runs(curve=[_curve(g) for g in pitt1_first])),
             arm("mich1-o", "warehouse/open", runs(curve=[_curve(g) for g in mich1_first])),
         ]
 
-    typical = [2, 3, 3, 4, 4, 4, 5, 5, 6, 6] * 2, [30, 35, 36, 37, 38, 40, 42, 45, 50, 55] * 2
-    assert one(arms(*typical), "C3") == REPRODUCED
+    typical = [0, 1, 3, 4, 4, 4, 5, 6, 8, 9] * 2, [10, 20, 30, 37, 37, 40, 42, 45, 50, 55] * 2
     verdict, measured = verdicts(arms(*typical), "C3")["zcs"]
-    assert "the paper's 4" in measured and "the paper's 37" in measured and "5.66 m" in measured
+    assert verdict == REPRODUCED  # 6 m (adequate, not highly fit) from the start does not count
+    assert "by generation 4 in 12/20" in measured and "by generation 37 in 10/20" in measured
+    assert "8.49 m" in measured
     assert one(arms(typical[0], [None] * N), "C3") == CONTRADICTED  # Mich1 never highly fit
-    assert one(arms(typical[0], [10, 12, 14, 16, 60] * 4), "C3") == NOT_REPRODUCED  # in range, not the IQR
+    assert one(arms(typical[0], [30, 35, 40, 45, 60] * 4), "C3") == NOT_REPRODUCED  # 8/20 by 37
 
 
 @pytest.mark.parametrize(

@@ -247,7 +247,7 @@ def _runs(n: int) -> tuple[RunSummary, ...]:
 
 
 def _figures(name: str, n: int) -> ArmFigures:
-    return ArmFigures(name, "pitt1", "corridor", "left", 50, 40, 2.26, runs=_runs(n))
+    return ArmFigures(name, "pitt1", "corridor", "left", 50, 40, 2.26, 5.66, runs=_runs(n))
 
 
 @pytest.mark.parametrize(

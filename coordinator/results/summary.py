@@ -99,6 +99,7 @@ class ArmFigures:
     generation_limit: int
     trials_per_generation: int
     fit_distance: float  # m: the D of an adequate trial (adequate_fraction × the maze's diagonal)
+    diagonal: float  # m: the maze's
     credit: str | None = None  # Mich1's credit assignment
     settings: dict = field(default_factory=dict)  # engine parameters: population, rules, parents
     runs: tuple[RunSummary, ...] = ()
@@ -184,6 +185,7 @@ def arm_figures(name: str, config: RunConfig, runs: list[RunSummary]) -> ArmFigu
         generation_limit=config.run.generations,
         trials_per_generation=getattr(engine, "population", 1),
         fit_distance=config.trial.adequate_fraction * config.maze.diagonal,
+        diagonal=config.maze.diagonal,
         credit=getattr(engine, "credit", None),
         settings={k: getattr(engine, k) for k in keys},
         runs=tuple(runs),
