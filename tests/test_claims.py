@@ -7,16 +7,8 @@ import math
 
 import pytest
 
-from coordinator.results import claims as C
-from coordinator.results.claims import (
-    CLAIMS,
-    CONTRADICTED,
-    NOT_REPRODUCED,
-    REPRODUCED,
-    UNTESTABLE,
-    UNTESTED,
-    judge_all,
-)
+from coordinator.results.claims import CLAIMS, PAPER_SETTINGS, judge_all
+from coordinator.results.judges import CONTRADICTED, NOT_REPRODUCED, REPRODUCED, UNTESTABLE, UNTESTED
 from coordinator.results.summary import ArmFigures, RunSummary, arm_figures
 from coordinator.runs import experiment_spec
 
@@ -64,7 +56,7 @@ def arm(
 ):
     algorithm = name.split("-")[0]
     maze, start = where.split("/")
-    base = dict(C.PAPER_SETTINGS[algorithm])
+    base = dict(PAPER_SETTINGS[algorithm])
     base.update(settings)
     return ArmFigures(
         name=name,
