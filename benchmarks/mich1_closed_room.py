@@ -9,6 +9,11 @@ situation of the step before the collision, with a turn (|θ| ≥ π/4), and whe
 parent after its next trial; and how many distinct antecedents the rule set and its parents hold.
 
     python benchmarks/mich1_closed_room.py --seeds 1-5
+    python benchmarks/mich1_closed_room.py --sweep --seeds 1-20
+
+``--sweep`` instead runs the configurations of VARIANTS (settings only, no engine change) and prints,
+per variant, the runs whose best D got beyond 3 m from warehouse/closed within 200 generations and the
+runs adequate on the corridor within 50 (issue 17's targets: 10 of 20 and 15 of 20).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 from coordinator.engines.operators import trial_seeds
 from coordinator.runs import config as run_config
 from shared.fuzzy import FuzzyController
-from shared.sim import run_trials
+from shared.sim import is_adequate, run_trials
 
 FIRST_WALL = 160
 """Steps: a trial that collides by then hit the room's first wall (the straight run north is 141)."""
@@ -90,6 +95,61 @@ def probe(seed: int, credit: str, generations: int = 200) -> dict:
     return out
 
 
+VARIANTS = {
+    "zcs (default)": ({}, {}),
+    "niche": ({"credit": "niche"}, {}),
+    "zcs, 150 parents": ({"parents": 150}, {}),
+    "zcs, λ 1 m, blame window 80": ({"blame_weight": 1.0}, {"blame_window": 80}),
+    "zcs, 150 parents, λ 1 m, blame window 80": ({"parents": 150, "blame_weight": 1.0}, {"blame_window": 80}),
+    "zcs, 150 parents, λ 0.3 m, blame window 80": (
+        {"parents": 150, "blame_weight": 0.3},
+        {"blame_window": 80},
+    ),
+    "zcs, β 0.8, 150 parents, λ 1 m, blame window 80": (
+        {"rate": 0.8, "parents": 150, "blame_weight": 1.0},
+        {"blame_window": 80},
+    ),
+    "niche, β 0.8, 150 parents, λ 1 m, blame window 80": (
+        {"credit": "niche", "rate": 0.8, "parents": 150, "blame_weight": 1.0},
+        {"blame_window": 80},
+    ),
+}
+"""Mich1 settings ([mich1], [trial]) tried against the closed-in room."""
+
+
+def outcome(seed: int, mich1: dict, trial: dict, where: str, generations: int) -> tuple[float, bool]:
+    """(best D of the run, whether some generation was adequate) of one Mich1 run."""
+    maze, start = where.split("/")
+    cfg = run_config.from_dict(
+        {"run": {"algorithm": "mich1", "maze": maze, "start": start, "seed": seed}, "mich1": mich1,
+         "trial": trial}
+    )  # fmt: skip
+    engine, t = cfg.make_engine(), cfg.trial
+    best, adequate = 0.0, False
+    for g in range(generations):
+        result = run_trials(
+            engine.ask(), cfg.maze, start=start, seeds=[int(trial_seeds(seed, g, 1)[0])], robot=cfg.robot,
+            fuzzy=cfg.fuzzy, max_steps=t.max_steps, credit=True, blame_window=t.blame_window,
+            record_trajectory=False,
+        )[0]  # fmt: skip
+        best = max(best, result.distance)
+        adequate = adequate or is_adequate(result, cfg.maze, t.max_steps, t.adequate_fraction)
+        engine.tell([result])
+    return best, adequate
+
+
+def sweep(seeds: list[int]) -> None:
+    for name, (mich1, trial) in VARIANTS.items():
+        room = [outcome(s, mich1, trial, "warehouse/closed", 200)[0] for s in seeds]
+        corridor = sum(outcome(s, mich1, trial, "corridor/left", 50)[1] for s in seeds)
+        print(
+            f"{name}: warehouse/closed best D > 3 m in {sum(d > 3 for d in room)}/{len(seeds)} "
+            f"(median {np.median(room):.2f} m); corridor adequate within 50 generations "
+            f"{corridor}/{len(seeds)}",
+            flush=True,
+        )
+
+
 def main(seeds: list[int], credit: str) -> None:
     for seed in seeds:
         o = probe(seed, credit)
@@ -114,6 +174,11 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1-5", help="a range A-B of seeds")
     parser.add_argument("--credit", default="zcs")
+    parser.add_argument("--sweep", action="store_true", help="run VARIANTS instead")
     args = parser.parse_args()
     a, _, b = args.seeds.partition("-")
-    main(list(range(int(a), int(b or a) + 1)), args.credit)
+    seeds = list(range(int(a), int(b or a) + 1))
+    if args.sweep:
+        sweep(seeds)
+    else:
+        main(seeds, args.credit)

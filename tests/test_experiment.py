@@ -289,3 +289,19 @@ def test_paper_claims_are_judged_on_real_runs_for_both_mich1_credits(tmp_path):
     assert doc["warnings"]
     md = (exp.path / "report.md").read_text()
     assert "| C2 | abstract, §6 | “In simpler environments Mich1" in md and "| paper |" in md
+
+
+def test_report_md_uses_one_number_format_and_full_rows():
+    from coordinator.results.numbers import count, metres, spread
+    from coordinator.results.report_text import arms_table
+
+    assert spread(2, [1.5, 2.5]) == "2 (1.5–2.5)" and spread(14, [11, 16.5]) == "14 (11–16.5)"
+    assert spread(12.4, [11.9, 12.8], metres) == "12.40 (11.90–12.80)" and count(5.75) == "5.75"
+    assert spread(None, [3, None]) == "never (3–never)"
+    failed = {
+        "algorithm": "mich1", "credit": "paper", "maze": "corridor", "start": "left", "generation_limit": 50,
+        "trials_per_generation": 1, "trial_budget": 50, "state": "failed", "error": "a | b", "runs": 0,
+    }  # fmt: skip
+    header, rule, row = arms_table({"m": failed})
+    assert row.startswith("| m | mich1, credit paper | corridor/left | 50 | 1 | 50 | failed: a \\| b |")
+    assert row.replace("\\|", "").count("|") == header.count("|") == rule.count("|")

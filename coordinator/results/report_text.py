@@ -33,7 +33,7 @@ def arms_table(arms: dict) -> list[str]:
             f"{a['trials_per_generation']} | {a['trial_budget']} |"
         )
         if a["state"] == "failed" and not a["runs"]:
-            lines.append(f"{settings} failed: {_cell(a['error'])} |" + " |" * 8)
+            lines.append(f"{settings} failed: {_cell(a['error'])} |" + " |" * 9)
             continue
         runs = f"{a['runs']}/{a['runs_planned']}" + (f" (failed: {_cell(a['error'])})" if a["error"] else "")
         lines.append(
