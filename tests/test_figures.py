@@ -1,6 +1,8 @@
 """Figures as a person reads them: labels inside the walls, legends clear of the maze, whole
 markers, titles that name the file, and the fitness plot's series."""
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -121,3 +123,21 @@ def test_runs_of_different_lengths_get_a_row_each_on_their_own_axes():
     same = fitness_figure({"a": _records([1.0] * 20, 40), "b": _records([2.0] * 30, 40)})
     assert len(same.axes) == 2  # within 2x: one shared row
     plt.close(same)
+
+
+def test_ecdf_draws_and_names_an_arm_with_no_adequate_run():
+    from coordinator.results.report_figures import ecdf_figure
+    from coordinator.results.summary import ArmFigures, RunSummary
+
+    def arm(name, gens):
+        runs = tuple(RunSummary(f"r{i}", i, (1.0,), g, 40 * g) for i, g in enumerate(gens))
+        return ArmFigures(name, "pitt1", "corridor", "left", 50, 40, 2.26, 5.66, runs=runs)
+
+    fig = ecdf_figure([arm("some", [2, 5, math.inf]), arm("none", [math.inf] * 3)])
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["some (2/3)", "none (0/3: none adequate)"]
+    flat = ax.lines[1]
+    assert set(flat.get_ydata()) == {0.0} and ax.get_ylim()[0] < 0  # along 0, above the axis line
+    assert flat.get_xdata()[-1] == 2000  # to the arm's trial budget
+    plt.close(fig)

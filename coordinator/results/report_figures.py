@@ -18,37 +18,36 @@ from pathlib import Path
 import numpy as np
 
 from coordinator.results.figures import _pyplot
+from coordinator.results.summary import ArmFigures, ArmRuns
 
 BEST_DISTANCE = "best_distance.png"
 TRIALS_TO_ADEQUATE = "trials_to_adequate.png"
 
 
-def _groups(arms: dict) -> dict[str, list]:
-    groups: dict[str, list] = {}
-    for arm in arms.values():
+def _groups(arms: list[ArmFigures]) -> dict[str, list[ArmFigures]]:
+    groups: dict[str, list[ArmFigures]] = {}
+    for arm in arms:
         if arm.runs:
-            groups.setdefault(f"{arm.figures.maze}/{arm.figures.start}", []).append(arm)
+            groups.setdefault(f"{arm.maze}/{arm.start}", []).append(arm)
     return groups
 
 
-def best_distance_curves(arm) -> tuple[np.ndarray, np.ndarray]:
+def best_distance_curves(arm: ArmFigures) -> tuple[np.ndarray, np.ndarray]:
     """(runs, generation limit) best-so-far D after each generation, forward-filled; and the trials
     spent by each generation."""
-    f = arm.figures
-    limit = max(f.generation_limit, max(len(r.generation_best) for r in f.runs))
-    d = np.empty((len(f.runs), limit))
-    for i, run in enumerate(f.runs):
+    limit = max(arm.generation_limit, max(len(r.generation_best) for r in arm.runs))
+    d = np.empty((len(arm.runs), limit))
+    for i, run in enumerate(arm.runs):
         values = np.maximum.accumulate(run.generation_best)
         d[i, : len(values)] = values
         d[i, len(values) :] = values[-1]
-    return d, f.trials_per_generation * np.arange(1, limit + 1)
+    return d, arm.trials_per_generation * np.arange(1, limit + 1)
 
 
-def save_figures(path: Path, arms: dict) -> list[str]:
-    """Draw both figures into experiment directory ``path``; returns their file names."""
+def best_distance_figure(arms: list[ArmFigures]):
+    """Median best-so-far D with its IQR band per arm, against generations and trials; a row of two
+    panels for each maze/start."""
     groups = _groups(arms)
-    if not groups:
-        return []
     plt = _pyplot()
     fig, axes = plt.subplots(len(groups), 2, figsize=(11, 3.6 * len(groups)), squeeze=False, dpi=100)
     for (title, group), (ax_g, ax_t) in zip(groups.items(), axes):
@@ -57,7 +56,7 @@ def save_figures(path: Path, arms: dict) -> list[str]:
             q1, med, q3 = np.percentile(d, [25, 50, 75], axis=0)
             gens = np.arange(1, d.shape[1] + 1)
             for ax, x in ((ax_g, gens), (ax_t, trials)):
-                (line,) = ax.plot(x, med, label=f"{arm.figures.label} ({len(arm.runs)} runs)")
+                (line,) = ax.plot(x, med, label=f"{arm.label} ({len(arm.runs)} runs)")
                 ax.fill_between(x, q1, q3, color=line.get_color(), alpha=0.2, lw=0)
         ax_g.set_xlabel("generations")
         ax_t.set_xlabel("trials (log)")
@@ -68,19 +67,23 @@ def save_figures(path: Path, arms: dict) -> list[str]:
             ax.grid(alpha=0.3)
         ax_g.legend(fontsize="small")
     fig.tight_layout()
-    fig.savefig(path / BEST_DISTANCE)
-    plt.close(fig)
+    return fig
 
+
+def ecdf_figure(arms: list[ArmFigures]):
+    """The ECDF of trials to the first adequate rule set per arm, a panel for each maze/start; an arm
+    with no adequate run is drawn (dashed, along 0) and says so in the legend."""
+    groups = _groups(arms)
+    plt = _pyplot()
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False, dpi=100)
     for (title, group), ax in zip(groups.items(), axes[0]):
         top = 1
         for arm in group:
             reached = np.sort([r.trials_to_adequate for r in arm.runs if math.isfinite(r.trials_to_adequate)])
-            _, budget = best_distance_curves(arm)
-            top = max(top, budget[-1])
-            x = np.concatenate([[1], reached, [budget[-1]]])
+            top = max(top, arm.budget)
+            x = np.concatenate([[1], reached, [arm.budget]])
             y = np.concatenate([[0], np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
-            label = f"{arm.figures.label} ({len(reached)}/{len(arm.runs)}"
+            label = f"{arm.label} ({len(reached)}/{len(arm.runs)}"
             label += ": none adequate)" if not len(reached) else ")"
             style = {"lw": 2.5, "ls": "--", "marker": "|", "markevery": [-1]} if not len(reached) else {}
             ax.step(x, y, where="post", label=label, clip_on=False, **style)
@@ -93,6 +96,17 @@ def save_figures(path: Path, arms: dict) -> list[str]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     fig.tight_layout()
-    fig.savefig(path / TRIALS_TO_ADEQUATE)
-    plt.close(fig)
+    return fig
+
+
+def save_figures(path: Path, arms: dict[str, ArmRuns]) -> list[str]:
+    """Draw both figures into experiment directory ``path``; returns their file names."""
+    figures = [a.figures for a in arms.values()]
+    if not _groups(figures):
+        return []
+    plt = _pyplot()
+    for name, draw in ((BEST_DISTANCE, best_distance_figure), (TRIALS_TO_ADEQUATE, ecdf_figure)):
+        fig = draw(figures)
+        fig.savefig(path / name)
+        plt.close(fig)
     return [BEST_DISTANCE, TRIALS_TO_ADEQUATE]
