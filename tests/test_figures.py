@@ -139,5 +139,6 @@ def test_ecdf_draws_and_names_an_arm_with_no_adequate_run():
     assert labels == ["some (2/3)", "none (0/3: none adequate)"]
     flat = ax.lines[1]
     assert set(flat.get_ydata()) == {0.0} and ax.get_ylim()[0] < 0  # along 0, above the axis line
+    assert not ax.get_legend().get_window_extent().overlaps(ax.get_window_extent())  # below the panel
     assert flat.get_xdata()[-1] == 2000  # to the arm's trial budget
     plt.close(fig)

@@ -65,36 +65,44 @@ def best_distance_figure(arms: list[ArmFigures]):
             ax.set_ylabel("best-so-far D (m): median, IQR")
             ax.set_title(title)
             ax.grid(alpha=0.3)
-        ax_g.legend(fontsize="small")
+        ax_g.legend(
+            fontsize="small", loc="upper left", bbox_to_anchor=(0.0, -0.2)
+        )  # below: clear of the curves
     fig.tight_layout()
     return fig
 
 
 def ecdf_figure(arms: list[ArmFigures]):
     """The ECDF of trials to the first adequate rule set per arm, a panel for each maze/start; an arm
-    with no adequate run is drawn (dashed, along 0) and says so in the legend."""
+    with no adequate run is drawn (dashed, along 0; a second such arm 0.012 below the first, and so on,
+    so none hides another) and says so in the legend."""
     groups = _groups(arms)
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4), squeeze=False, dpi=100)
     for (title, group), ax in zip(groups.items(), axes[0]):
-        top = 1
+        top, flat = 1, 0
         for arm in group:
             reached = np.sort([r.trials_to_adequate for r in arm.runs if math.isfinite(r.trials_to_adequate)])
             top = max(top, arm.budget)
             x = np.concatenate([[1], reached, [arm.budget]])
             y = np.concatenate([[0], np.arange(1, len(reached) + 1), [len(reached)]]) / len(arm.runs)
+            if not len(reached):  # several arms with none: each a little below the last, all visible
+                y = y - 0.012 * flat
+                flat += 1
             label = f"{arm.label} ({len(reached)}/{len(arm.runs)}"
             label += ": none adequate)" if not len(reached) else ")"
             style = {"lw": 2.5, "ls": "--", "marker": "|", "markevery": [-1]} if not len(reached) else {}
             ax.step(x, y, where="post", label=label, clip_on=False, **style)
         ax.set_xscale("log")
         ax.set_xlim(1, top)
-        ax.set_ylim(-0.04, 1.02)  # an arm with no adequate run is drawn along 0, clear of the axis
+        ax.set_ylim(
+            -0.02 - 0.012 * flat, 1.02
+        )  # an arm with no adequate run is drawn along 0, clear of the axis
         ax.set_xlabel("trials (log)")
         ax.set_ylabel("fraction of runs adequate")
         ax.set_title(f"{title}: trials to first adequate (ECDF)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(0.0, -0.2))  # below: clear of the steps
     fig.tight_layout()
     return fig
 
@@ -107,6 +115,6 @@ def save_figures(path: Path, arms: dict[str, ArmRuns]) -> list[str]:
     plt = _pyplot()
     for name, draw in ((BEST_DISTANCE, best_distance_figure), (TRIALS_TO_ADEQUATE, ecdf_figure)):
         fig = draw(figures)
-        fig.savefig(path / name)
+        fig.savefig(path / name, bbox_inches="tight", pad_inches=0.1)  # the legends below are kept whole
         plt.close(fig)
     return [BEST_DISTANCE, TRIALS_TO_ADEQUATE]
