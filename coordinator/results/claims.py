@@ -80,7 +80,7 @@ ALL_MAZES = {
     for alg in ("pitt1", "mich1")
     for where in (CORRIDOR, OPEN, CLOSED_IN)
 }
-FIT = "D ≥ 0.4 × the maze's diagonal (the D of an adequate trial)"
+FIT = "the D of an adequate trial, 0.4 × the maze's diagonal"
 
 CLAIMS: tuple[Claim, ...] = (
     Claim(

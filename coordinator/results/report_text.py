@@ -50,7 +50,13 @@ def arms_table(arms: dict) -> list[str]:
     return lines
 
 
-def comparisons_table(comparisons: list[dict]) -> list[str]:
+def _label(name: str, arms: dict) -> str:
+    """An arm's name, with its Mich1 credit."""
+    credit = arms.get(name, {}).get("credit")
+    return name if credit is None else f"{name} (credit {credit})"
+
+
+def comparisons_table(comparisons: list[dict], arms: dict) -> list[str]:
     lines = [
         "| a | b | adequate: Fisher p | generations to adequate: MWU p | trials to adequate: MWU p | "
         "final best D: MWU p |",
@@ -58,8 +64,9 @@ def comparisons_table(comparisons: list[dict]) -> list[str]:
     ]
     for c in comparisons:
         lines.append(
-            f"| {c['a']} | {c['b']} | {_p(c['adequate_fisher'])} | {_p(c['generations_to_adequate_mwu'])} | "
-            f"{_p(c['trials_to_adequate_mwu'])} | {_p(c['best_distance_mwu'])} |"
+            f"| {_label(c['a'], arms)} | {_label(c['b'], arms)} | {_p(c['adequate_fisher'])} | "
+            f"{_p(c['generations_to_adequate_mwu'])} | {_p(c['trials_to_adequate_mwu'])} | "
+            f"{_p(c['best_distance_mwu'])} |"
         )
     return lines
 
@@ -125,7 +132,7 @@ def markdown(doc: dict, figures: list[str]) -> str:
         out += [
             "## Comparisons",
             "",
-            *comparisons_table(doc["comparisons"]),
+            *comparisons_table(doc["comparisons"], doc["arms"]),
             "",
             "Two-sided tests: Fisher's exact on adequate / not adequate counts; Mann–Whitney U on "
             "generations and trials to adequate (never = ∞, ranked last) and on final best D.",
