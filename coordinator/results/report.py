@@ -35,6 +35,7 @@ def arm_statistics(arm: ArmRuns) -> dict:
     k = sum(r.adequate for r in runs)
     ci = stats.proportion_ci(k, n)
     doc = {
+        "label": f.label,
         "algorithm": f.algorithm,
         "credit": f.credit,
         "maze": f.maze,

@@ -50,12 +50,6 @@ def arms_table(arms: dict) -> list[str]:
     return lines
 
 
-def _label(name: str, arms: dict) -> str:
-    """An arm's name, with its Mich1 credit."""
-    credit = arms.get(name, {}).get("credit")
-    return name if credit is None else f"{name} (credit {credit})"
-
-
 def comparisons_table(comparisons: list[dict], arms: dict) -> list[str]:
     lines = [
         "| a | b | adequate: Fisher p | generations to adequate: MWU p | trials to adequate: MWU p | "
@@ -64,7 +58,7 @@ def comparisons_table(comparisons: list[dict], arms: dict) -> list[str]:
     ]
     for c in comparisons:
         lines.append(
-            f"| {_label(c['a'], arms)} | {_label(c['b'], arms)} | {_p(c['adequate_fisher'])} | "
+            f"| {arms[c['a']]['label']} | {arms[c['b']]['label']} | {_p(c['adequate_fisher'])} | "
             f"{_p(c['generations_to_adequate_mwu'])} | {_p(c['trials_to_adequate_mwu'])} | "
             f"{_p(c['best_distance_mwu'])} |"
         )
