@@ -1,6 +1,8 @@
 """Figures as a person reads them: labels inside the walls, legends clear of the maze, whole
 markers, titles that name the file, and the fitness plot's series."""
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -85,16 +87,58 @@ def _records(fitness: list[float], per_generation: int) -> list[dict]:
     ]  # fmt: skip
 
 
-def test_fitness_plot_has_a_title_legends_on_both_panels_and_best_so_far():
+def test_fitness_plot_has_a_title_legends_beside_the_panels_and_best_so_far():
     swings = [3.0, 6.0, 2.0, 7.0, 1.0, 5.0]  # Mich1's one trial a generation goes up and down
-    fig = fitness_figure({"pitt1-run": _records([2.0, 4.0, 4.0, 5.0], 40), "mich1-run": _records(swings, 1)})
+    fig = fitness_figure({"pitt1-run": _records([2.0, 4.0, 4.0, 5.0], 1), "mich1-run": _records(swings, 1)})
     assert "pitt1-run" in fig._suptitle.get_text() and "mich1-run" in fig._suptitle.get_text()
     left, right = fig.axes
-    assert left.get_legend() is not None and right.get_legend() is not None
-    assert [t.get_text() for t in left.get_legend().get_texts()] == ["pitt1-run", "mich1-run"]
-    series = [t.get_text() for t in right.get_legend().get_texts()]
-    assert "best so far" in series and "the generation's one trial" in series
+    runs, series = fig.legends
+    assert [t.get_text() for t in runs.get_texts()] == ["pitt1-run", "mich1-run"]
+    assert "best so far" in [t.get_text() for t in series.get_texts()]
+    assert "the generation's one trial" in [t.get_text() for t in series.get_texts()]
+    fig.canvas.draw()
+    for legend in fig.legends:
+        box = legend.get_window_extent()
+        assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes), "a legend covers a panel"
+    assert not runs.get_window_extent().overlaps(series.get_window_extent())
     drawn = [list(line.get_ydata()) for line in left.lines]
     assert [3.0, 6.0, 6.0, 7.0, 7.0, 7.0] in drawn and swings in drawn  # best so far, and each trial's D
     assert [1.5, 3.0, 1.0, 3.5, 0.5, 2.5] not in drawn  # no mean of a single trial
+    plt.close(fig)
+
+
+def test_runs_of_different_lengths_get_a_row_each_on_their_own_axes():
+    short, long = (
+        _records([1.0 + g for g in range(20)], 40),
+        _records([0.5 + 0.01 * g for g in range(200)], 1),
+    )
+    fig = fitness_figure({"pitt1-run": short, "mich1-run": long})
+    assert len(fig.axes) == 4
+    (gen_a, trials_a), (gen_b, trials_b) = fig.axes[:2], fig.axes[2:]
+    assert gen_a.get_xlim()[1] < 25 and gen_b.get_xlim()[1] > 190  # each run fills its own panel
+    assert trials_a.get_xlim()[1] > 790 and trials_b.get_xlim()[1] < 220
+    assert gen_a.get_ylim() == gen_b.get_ylim()  # D still compares across runs
+    assert [gen_a.get_title(loc="left"), gen_b.get_title(loc="left")] == ["pitt1-run", "mich1-run"]
+    plt.close(fig)
+    same = fitness_figure({"a": _records([1.0] * 20, 40), "b": _records([2.0] * 30, 40)})
+    assert len(same.axes) == 2  # within 2x: one shared row
+    plt.close(same)
+
+
+def test_ecdf_draws_and_names_an_arm_with_no_adequate_run():
+    from coordinator.results.report_figures import ecdf_figure
+    from coordinator.results.summary import ArmFigures, RunSummary
+
+    def arm(name, gens):
+        runs = tuple(RunSummary(f"r{i}", i, (1.0,), g, 40 * g) for i, g in enumerate(gens))
+        return ArmFigures(name, "pitt1", "corridor", "left", 50, 40, 2.26, 5.66, runs=runs)
+
+    fig = ecdf_figure([arm("some", [2, 5, math.inf]), arm("none", [math.inf] * 3)])
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["some (2/3)", "none (0/3: none adequate)"]
+    flat = ax.lines[1]
+    assert set(flat.get_ydata()) == {0.0} and ax.get_ylim()[0] < 0  # along 0, above the axis line
+    assert not ax.get_legend().get_window_extent().overlaps(ax.get_window_extent())  # below the panel
+    assert flat.get_xdata()[-1] == 2000  # to the arm's trial budget
     plt.close(fig)
