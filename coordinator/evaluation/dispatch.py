@@ -659,17 +659,17 @@ class ZenohEvaluator:
         if q is None:
             return  # judged already (a status, then the query's end)
         reason = timed_out(q.timeout)
+        mine = self.run_id or ""  # with no run id, this evaluator's queries are strangers' too
         try:
             doc = msgpack.unpackb(payload) if payload is not None else None
-            serving, others = (
-                doc["serving"],
-                doc["waiting_strangers"] + len([r for r in doc["waiting_runs"] if r != self.run_id]),
-            )
+            serving = doc["serving"]
+            others = len([r for r in doc["waiting_runs"] if r != mine])
+            others += doc["waiting_strangers"] if mine else 0
         except (ValueError, TypeError, KeyError, msgpack.UnpackException):
             doc = None
         if doc is None:
             self.table.quarantine(q.worker, f"{reason}, nor any status within {STATUS_WAIT:g} s")
-        elif (serving is not None and serving != (self.run_id or "")) or others:
+        elif (serving is not None and serving != mine) or others:
             whose = "a stranger's" if serving == "" else f"run {serving}'s" if serving else "no"
             self.warn(
                 f"worker {q.worker}: {reason}: it is loaded by other clients (running {whose} request, "
