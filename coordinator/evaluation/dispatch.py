@@ -27,11 +27,18 @@ query's reply comes within twice its limit after all (a hiccup); past that it
 is said once to be slow.
 An overdue query whose candidates all finished elsewhere leaves the dispatch:
 its late reply is ignored and is no fault; only zenoh's ``Timeout`` still
-quarantines its worker (in a later generation too). Robot trials are never
-re-sent.
+judges its worker (in a later generation too). Robot trials are never re-sent.
 
-Every result is checked for plausibility, and a sample is re-evaluated on
-another worker or in this process (``coordinator.evaluation.verify``): a worker
+A timeout is judged, not a reflex: the timed-out worker is asked its status
+(docs/protocol.md §6). Busy with other clients' work (another run's, a
+stranger's), it was loaded: it rests and is slow. Idle, stuck on this run's
+query, or silent, it is quarantined. Each query names the run (``?run=ID``), so
+workers serve live runs before strangers (worker/serve.py).
+
+Every result is checked for plausibility, and each result of a worker that is
+not this coordinator's own (``trust_workers``) is re-evaluated on another worker
+or in this process, or a sample of them with ``verify_share`` below 1
+(``coordinator.evaluation.verify``): a worker
 whose result differs is quarantined and its results of the generation are
 redone elsewhere. A candidate that failed on every trusted worker is evaluated
 in this process; only if that fails too does the run fail. Robots are not
