@@ -113,18 +113,18 @@ def test_a_client_flooding_the_workers_with_expensive_requests_neither_stops_nor
 def test_a_worker_loaded_by_another_run_is_rested_not_quarantined(
     tmp_path, router, namespace, workers, session
 ):
-    """Another live run keeps both workers busy past this run's 2 s timeout: their status says so, so
+    """Another live run keeps both workers busy past this run's 1 s timeout: their status says so, so
     they rest and the run finishes on them, equal to the run in this process."""
     procs = workers(2)
     other = session.liveliness().declare_token(run_key(namespace, "other", "alive"))
-    long = encode_request(circling_request(4))
+    long = encode_request(circling_request(2))
     busy = [
         session.get(
             eval_key(namespace, p.args[p.args.index("--id") + 1]) + "?run=other", payload=long, timeout=600
         )
         for p in procs
     ]
-    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "2")
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace, "--timeout", "1")
     run(tmp_path, "local", "--in-process")
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
     assert "it is loaded by other clients (running run other's request" in proc.stderr, proc.stderr
