@@ -16,7 +16,7 @@ from shared.protocol import PROTOCOL_VERSION, Request, decode_error, encode_requ
 from shared.rules import random_rule_set
 from shared.sim import Robot
 from tests.conftest import wait_for_workers
-from tests.helpers import PITT1, animat, fitness_columns, rest_of_output, spawn
+from tests.helpers import PITT1, animat, fitness_columns
 
 pytestmark = pytest.mark.slow
 
@@ -172,28 +172,29 @@ def test_bogus_tokens_do_not_abort_a_run(tmp_path, router, namespace, workers, s
         token.undeclare()
 
 
-def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves(
-    tmp_path, router, namespace, workers, session
+def test_an_impersonating_worker_is_judged_apart_and_the_worker_keeps_its_work(
+    tmp_path, router, namespace, workers, session, rogues
 ):
-    (proc,) = workers(1)
-    worker_id = proc.args[proc.args.index("--id") + 1]
+    """A second token for a live worker's id (another session's, which never answers) beside 2 honest
+    workers: the run finishes without --wait-workers, equal to the run in this process; the
+    impostor is named and quarantined on its own, the worker it impersonates keeps serving."""
+    procs = workers(2)
+    worker_id = procs[0].args[procs[0].args.index("--id") + 1]
+    zid = str(session.info.zid())
     impostor = session.liveliness().declare_token(
-        f"{namespace}/alive/worker/{worker_id}/sim/16/{PROTOCOL_VERSION}/elsewhere/{session.info.zid()}"
+        f"{namespace}/alive/worker/{worker_id}/sim/16/{PROTOCOL_VERSION}/elsewhere/{zid}"
     )
-    coordinator = spawn(
-        "evolve", *PITT1, "--connect", router, "--namespace", namespace, "--json", "--out", tmp_path / "zenoh"
-    )
-    said = ""
-    while f"worker id {worker_id} is announced twice" not in said:  # rich wraps lines at 80 columns
-        line = coordinator.stderr.readline()
-        assert line, said
-        said += " " + line.rstrip("\n")
-    impostor.undeclare()
-    _, err = rest_of_output(coordinator, timeout=120)
-    assert coordinator.returncode == 0, err
-    assert f"worker id {worker_id} is announced once again" in " ".join(err.splitlines())
+    proc = run(tmp_path, "zenoh", "--connect", router, "--namespace", namespace)
     run(tmp_path, "local", "--in-process")
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
+    said = " ".join(proc.stderr.split())  # rich wraps lines at 80 columns
+    assert f"worker id {worker_id} is announced by a second session" in said, said
+    assert f"worker {worker_id} quarantined" not in said
+    served = {
+        w for g in map(json.loads, (tmp_path / "zenoh/generations.jsonl").open()) for w in g["evaluated_by"]
+    }
+    assert worker_id in served and f"{worker_id}@{zid[:8]}" not in served
+    impostor.undeclare()
 
 
 def test_a_queryable_answering_on_every_workers_key_is_ignored_and_named(

@@ -119,14 +119,21 @@ def test_implausible_results_are_named(results):
     assert "activity must be 21" in plausibility_error(r, SPEC, 21)
 
 
-def test_an_id_announced_twice_is_trusted_under_neither_until_one_leaves():
+def test_a_second_session_announcing_a_live_id_is_another_worker_judged_on_its_own():
     pool, said = table_of("w1")
-    assert pool.trusted() == ["w1"]
-    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere/zother"
+    other = f"ns/alive/worker/w1/sim/16/{PROTOCOL_VERSION}/elsewhere/zother123"
     pool.on_token(other, True)
-    assert pool.trusted() == [] and "worker id w1 is announced twice" in said[-1]
-    pool.on_token(other, False)
-    assert pool.trusted() == ["w1"] and "announced once again" in said[-1]
+    pool.on_token(other, True)
+    assert pool.trusted() == ["w1", "w1@zother12"]
+    assert said == [
+        f"worker id w1 is announced by a second session ({other}): taking it as another worker, "
+        "w1@zother12; each answers only for itself"
+    ]
+    assert pool.replied_by("w1", "zw1") and pool.replied_by("w1@zother12", "zother123")
+    assert not pool.replied_by("w1", "zother123", quiet=True) and not pool.replied_by("w1@zother12", "zw1")
+    pool.quarantine("w1@zother12", "its result for a candidate differs")
+    assert pool.trusted() == ["w1"]  # the impostor's quarantine is not the worker's
+    assert pool.on_token(other, False) is not None and pool.trusted() == ["w1"]
 
 
 def test_only_the_announcing_session_answers_for_a_worker():

@@ -271,7 +271,8 @@ class Worker:
                 self.serving = None
             self._count(evaluations=sum(not isinstance(o, str) for o in outcomes))
             reply = encode_reply(req.request_id, self.info.worker_id, outcomes, time.perf_counter() - started)
-            query.reply(query.key_expr, reply)
+            # a result is never dropped on a busy link (zenoh may drop what is sent with DROP)
+            query.reply(query.key_expr, reply, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def serve(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
         """Serve until ``stop``; a ``ValueError`` at once if a live worker already has this id.

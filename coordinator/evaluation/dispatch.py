@@ -171,7 +171,7 @@ class ZenohEvaluator:
     probation; default all); trust_workers: the workers are this coordinator's own (its local
     workers), trusted as this process is; on_quarantine(worker, reason) records a quarantine;
     quarantined: the workers a resumed run had already quarantined; say: notices, warn: what the
-    user must see even when notices are off (quarantines, doubled ids). After :meth:`evaluate`,
+    user must see even when notices are off (quarantines, impostors). After :meth:`evaluate`,
     ``served_by[i]`` is who produced candidate i's result: a worker id, or ``in-process``.
     """
 
@@ -276,12 +276,12 @@ class ZenohEvaluator:
         gone = self.table.on_token(key, alive)
         if gone is not None and gone.inflight:
             n = sum(len(self._queries[qid].tasks) for qid in gone.inflight)
-            self.say(f"worker {gone.worker_id} left with {n} candidates in flight: re-sending them")
+            self.say(f"worker {gone.name} left with {n} candidates in flight: re-sending them")
             for qid in sorted(gone.inflight):
                 requeue(self._queries.pop(qid), None)
 
     def _recall_untrusted(self, requeue: Callable[[_Query, str | None], None]) -> None:
-        """Take back the queries of workers no longer believed (quarantined, or their id is doubled)."""
+        """Take back the queries of workers no longer believed (quarantined)."""
         for wid, worker in self.table.alive.items():
             if worker.inflight and not self.table.believed(wid):
                 for qid in sorted(worker.inflight):
@@ -645,14 +645,20 @@ class ZenohEvaluator:
         self.table.rest(q.worker, STATUS_WAIT)
         self._judging[q.qid] = q
 
+        worker = self.table.alive.get(q.worker)
+        session = worker.info.session if worker is not None else None
+
         def status(r: zenoh.Reply) -> None:
-            self._events.put(("status", q.qid, r.ok.payload.to_bytes() if r.ok is not None else None))
+            replier = str(r.replier_id.zid) if r.replier_id is not None else None
+            if r.ok is not None and replier == session:  # the worker's own, not another session's
+                self._events.put(("status", q.qid, r.ok.payload.to_bytes()))
 
         def done() -> None:
             self._events.put(("status", q.qid, None))
 
+        name = worker.info.worker_id if worker is not None else q.worker
         self.session.get(
-            info_key(self.namespace, q.worker), zenoh.handlers.Callback(status, done), timeout=STATUS_WAIT
+            info_key(self.namespace, name), zenoh.handlers.Callback(status, done), timeout=STATUS_WAIT
         )
 
     def _status_event(self, qid: int, payload: bytes | None) -> None:
@@ -750,9 +756,7 @@ class ZenohEvaluator:
             untrusted = ", ".join(sorted(self.table.alive))
             elsewhere = self.table.arenas_elsewhere()
             if untrusted:
-                waiting = (
-                    f"no worker to trust ({untrusted}: quarantined or id doubled): waiting for one to join"
-                )
+                waiting = f"no worker to trust ({untrusted}: quarantined): waiting for one to join"
             elif elsewhere:
                 waiting = f"{self._no_arena}: {elsewhere}: waiting for one to join"
             else:
@@ -824,12 +828,13 @@ class ZenohEvaluator:
         worker.inflight.add(qid)
         reply, done = self._on_reply(qid)
         self.session.get(
-            eval_key(self.namespace, wid) + self._selector,
+            eval_key(self.namespace, worker.info.worker_id) + self._selector,
             zenoh.handlers.Callback(reply, done),
             payload=payload,
             timeout=timeout,
             target=zenoh.QueryTarget.ALL,  # the worker's own session too, whoever else answers on its key
             consolidation=zenoh.ConsolidationMode.NONE,
+            congestion_control=zenoh.CongestionControl.BLOCK,  # a query is never dropped on a busy link
         )
 
     def close(self) -> None:

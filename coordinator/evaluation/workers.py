@@ -7,9 +7,10 @@ of the run's workers: like a worker of another kind it gets no work, but the
 table keeps it in ``elsewhere`` so that a run waiting for workers can say where
 its robots stand.
 
-It gets work only while it is *trusted*: announced under one key only (an id
-announced twice is trusted under neither announcement until one leaves), not
-quarantined, and not resting after a retryable ("busy", "shutting down") reply.
+It gets work only while it is *trusted*: announced, not quarantined, and not
+resting after a retryable ("busy", "shutting down") reply. A worker is its id
+and the session of its token: a second session announcing a live id is taken as
+another worker, ``ID@SESSION``, judged on its own (:meth:`WorkerTable.announce`).
 A worker's key answers only for that worker: a reply counts only if it comes
 from the session its token names (:meth:`WorkerTable.replied_by`); any other
 session answering on its key (a wildcard queryable, say) is ignored, named once,
@@ -50,17 +51,15 @@ def timed_out(seconds: float) -> str:
 
 @dataclass
 class Worker:
-    """A live worker: the tokens announcing its id (key -> what it says), its queries in flight."""
+    """A live worker: its name in the table, the token key announcing it and what the token says,
+    its queries in flight."""
 
-    worker_id: str
-    keys: dict[str, WorkerInfo]
+    name: str
+    key: str
+    info: WorkerInfo
     inflight: set[int] = field(default_factory=set)
     rest_until: float = 0.0
     rests: int = 0
-
-    @property
-    def info(self) -> WorkerInfo:
-        return next(iter(self.keys.values()))
 
 
 class WorkerTable:
@@ -151,9 +150,8 @@ class WorkerTable:
             self.say(notice)
 
     def believed(self, wid: str) -> bool:
-        """Whether ``wid`` is alive, announced once and not quarantined."""
-        w = self.alive.get(wid)
-        return w is not None and wid not in self.quarantined and len(w.keys) == 1
+        """Whether ``wid`` is alive and not quarantined."""
+        return wid in self.alive and wid not in self.quarantined
 
     def trusted(self) -> list[str]:
         """Ids of the workers that may get work now (believed, not resting), sorted."""
@@ -165,31 +163,30 @@ class WorkerTable:
         return any(self.believed(wid) for wid in self.alive)
 
     def announce(self, key: str, info: WorkerInfo) -> None:
-        """A token appeared; a second one for a live id makes that id untrusted."""
-        wid = info.worker_id
-        self.kinds[wid] = info.kind
-        worker = self.alive.get(wid)
-        if worker is None:
-            self.alive[wid] = Worker(wid, {key: info})
-        elif key not in worker.keys:
-            worker.keys[key] = info
-            keys = ", ".join(sorted(worker.keys))
-            self.warn(f"worker id {wid} is announced twice ({keys}): trusting neither until one leaves")
+        """A token appeared. A worker is its id *and* the session its token names: a second session
+        announcing a live id is another worker, named ``ID@SESSION`` (its first 8 hex digits), with
+        faults, checks and quarantine of its own. Queries to either reach both (one key); each
+        query counts only its own session's reply, so an impostor can neither answer for the
+        worker nor get it distrusted."""
+        name = info.worker_id
+        if name in self.alive and self.alive[name].key != key:
+            name = f"{info.worker_id}@{info.session[:8]}"
+            if name not in self.alive:
+                self.warn(
+                    f"worker id {info.worker_id} is announced by a second session ({key}): taking it as "
+                    f"another worker, {name}; each answers only for itself"
+                )
+        if name not in self.alive:
+            self.kinds[name] = info.kind
+            self.alive[name] = Worker(name, key, info)
 
     def withdraw(self, key: str, info: WorkerInfo) -> Worker | None:
-        """A token went; returns the worker if that made it gone or untrusted, so its queries go elsewhere."""
-        wid = info.worker_id
-        worker = self.alive.get(wid)
-        if worker is None or key not in worker.keys:
+        """A token went; returns the worker it announced if that one is gone, so its queries go elsewhere."""
+        worker = next((w for w in self.alive.values() if w.key == key), None)
+        if worker is None:
             return None
-        del worker.keys[key]
-        self.faults[wid] = [f for f in self.faults.get(wid, []) if f[0] != NO_REPLY]
-        if worker.keys:
-            if len(worker.keys) == 1:
-                self.confirmed[wid] = 0
-                self.warn(f"worker id {wid} is announced once again: trusting {next(iter(worker.keys))}")
-            return None
-        del self.alive[wid]
+        self.faults[worker.name] = [f for f in self.faults.get(worker.name, []) if f[0] != NO_REPLY]
+        del self.alive[worker.name]
         return worker
 
     def replied_by(self, wid: str, session: str | None, quiet: bool = False) -> bool:
@@ -197,11 +194,7 @@ class WorkerTable:
         is the worker's: it comes from the session its token names. Each other session is named
         once (``quiet``: not, for zenoh's own errors, which a router or this session makes)."""
         worker = self.alive.get(wid)
-        if (
-            worker is not None
-            and session is not None
-            and session in {i.session for i in worker.keys.values()}
-        ):
+        if worker is not None and session is not None and session == worker.info.session:
             return True
         if not quiet and session not in self._impostors:
             self._impostors.add(session)
