@@ -190,7 +190,7 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
 
 
 def _make_evaluator(
-    args: argparse.Namespace, spec, stop, say, warn, run_dir, on_quarantine, evaluate_on="sim", reachable=None
+    args: argparse.Namespace, spec, stop, say, warn, run_dir, quarantine, evaluate_on="sim", reachable=None
 ):
     if args.in_process:
         from coordinator.evaluation.evaluate import InProcessEvaluator
@@ -206,14 +206,15 @@ def _make_evaluator(
         evaluate_on,
         reachable,
         warn=warn,
-        quarantined=run_dir.quarantined(),
-        on_quarantine=on_quarantine,
+        quarantined=quarantine.known(),
+        on_quarantine=quarantine,
         run_id=run_id_for(run_dir.path.name, zenoh_config.run_owner(args)),
     )
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
     from coordinator.runs import config as run_config
+    from coordinator.runs import session as run_session
     from coordinator.runs.evolve import StopFlag, evolve, open_run, trial_spec
     from coordinator.runs.progress import GenerationProgress
     from coordinator.runs.rundir import RunDirectory
@@ -233,16 +234,16 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         fractions=("verify_share",),
         non_negative=("wait_workers", "wait_router", "seed", "validate_wait"),
     )
-    network = zenoh_config.uses_network(args)
     if args.resume:
         run_dir = RunDirectory(args.resume)
         _refuse_new_run_flags(args, run_config.from_dict(run_dir.config()))
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
-        routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
         done = _finished(config, engine, totals)
         if done:
             print(f"{run_dir.path}: {done}; nothing to resume", file=sys.stderr)
             return 0
+        network = zenoh_config.uses_network(args)
+        routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -260,7 +261,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if args.credit:
             config = run_config.with_credit(config, args.credit)
         s = config.run
-        routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
+        routing.check_reachable(
+            s.evaluate_on, args.in_process, zenoh_config.uses_network(args), s.validate_on
+        )
         start = s.start or config.maze.default_start
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = RunDirectory(
@@ -271,105 +274,89 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     s = config.run
     start = s.start or config.maze.default_start
     first_generation = engine.generation if engine is not None else 0
-    stop = StopFlag()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop.signal = signum
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     evaluator = publisher = validator = None
     endpoints: list[str] = []
-    try:
-        with GenerationProgress(s.generations, first_generation, args.quiet, args.json) as progress:
+    quarantine = run_session.Quarantine(run_dir, lambda: engine.generation)
+    with run_session.stop_on_signals(StopFlag()) as stop:
+        try:
+            with GenerationProgress(s.generations, first_generation, args.quiet, args.json) as progress:
 
-            def on_generation(record: dict) -> None:
-                progress(record)
-                if publisher is not None:
-                    publisher.record(record)
-                if validator is not None:
-                    validator.after_generation(record["generation"])
+                def on_generation(record: dict) -> None:
+                    progress(record)
+                    if publisher is not None:
+                        publisher.record(record)
+                    if validator is not None:
+                        validator.after_generation(record["generation"])
 
-            def on_quarantine(worker: str, reason: str) -> None:
-                run_dir.append_quarantine(worker, reason, engine.generation)
-                if publisher is not None:
-                    publisher.quarantined[worker] = reason
-
-            try:
-                # the session first: a network that cannot be reached leaves no run directory behind
-                evaluator = _make_evaluator(
-                    args,
-                    trial_spec(config),
-                    stop,
-                    progress.say,
-                    progress.warn,
-                    run_dir,
-                    on_quarantine,
-                    s.evaluate_on,
-                    endpoints.extend,
-                )
-                if engine is None:
-                    config, engine, totals = open_run(run_dir, config)
-                progress.say(
-                    f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
-                    f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
-                )
-                if hasattr(evaluator, "session"):
-                    from coordinator.evaluation.publish import RunPublisher
-
-                    about = {
-                        "algorithm": s.algorithm,
-                        "maze": config.maze.name,
-                        "start": start,
-                        "generations": s.generations,
-                    }
-                    run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
-                    publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
-                    tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
-                    run_dir.write_endpoint(
-                        {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
+                try:
+                    # the session first: a network that cannot be reached leaves no run directory behind
+                    evaluator = _make_evaluator(
+                        args,
+                        trial_spec(config),
+                        stop,
+                        progress.say,
+                        progress.warn,
+                        run_dir,
+                        quarantine,
+                        s.evaluate_on,
+                        endpoints.extend,
                     )
-                    publisher.quarantined.update(run_dir.quarantined())
-                    if s.validate_on is not None:
-                        from coordinator.evaluation.validate import start_validator
+                    if engine is None:
+                        config, engine, totals = open_run(run_dir, config)
+                    progress.say(
+                        f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
+                        f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
+                    )
+                    if hasattr(evaluator, "session"):
+                        from coordinator.evaluation.publish import RunPublisher
 
-                        validator = start_validator(
-                            evaluator.session,
-                            args.namespace,
-                            trial_spec(config),
-                            run_dir,
-                            s.validate_on,
-                            s.validate_every,
-                            args.timeout,
-                            routing.timeouts_from(args),
-                            lambda: stop.requested,
-                            progress.say,
-                            run_id,
+                        run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
+                        about = run_session.about(config)
+                        publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
+                        tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
+                        run_dir.write_endpoint(
+                            {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
                         )
-                outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
-                if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
-                    validator.after_generation(engine.generation - 1, last=True)
-            except (Interrupted, zenoh_config.Stopped):
-                outcome = None
-            except EvaluationError as exc:
+                        quarantine.publish_to(publisher)
+                        if s.validate_on is not None:
+                            from coordinator.evaluation.validate import start_validator
+
+                            validator = start_validator(
+                                evaluator.session,
+                                args.namespace,
+                                trial_spec(config),
+                                run_dir,
+                                s.validate_on,
+                                s.validate_every,
+                                args.timeout,
+                                routing.timeouts_from(args),
+                                lambda: stop.requested,
+                                progress.say,
+                                run_id,
+                            )
+                    outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
+                    if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
+                        validator.after_generation(engine.generation - 1, last=True)
+                except (Interrupted, zenoh_config.Stopped):
+                    outcome = None
+                except EvaluationError as exc:
+                    if publisher is not None:
+                        publisher.status("failed", error=str(exc))
+                    raise
                 if publisher is not None:
-                    publisher.status("failed", error=str(exc))
-                raise
-            if publisher is not None:
-                stopped = outcome is None or outcome.reason == "stopped"
-                publisher.status("stopped" if stopped else "finished", generation=engine.generation)
+                    stopped = outcome is None or outcome.reason == "stopped"
+                    publisher.status("stopped" if stopped else "finished", generation=engine.generation)
+                if validator is not None:
+                    finished = outcome is not None and outcome.reason != "stopped"
+                    validator.close(args.validate_wait if finished else 0.0, lambda: stop.requested)
+        finally:
             if validator is not None:
-                finished = outcome is not None and outcome.reason != "stopped"
-                validator.close(args.validate_wait if finished else 0.0, lambda: stop.requested)
-    finally:
-        if validator is not None:
-            validator.close(0.0)
-        if publisher is not None:
-            run_dir.clear_endpoint()
-            publisher.close()
-        if evaluator is not None:
-            evaluator.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+                validator.close(0.0)
+            if publisher is not None:
+                run_dir.clear_endpoint()
+                publisher.close()
+            if evaluator is not None:
+                evaluator.close()
     if outcome is None or outcome.reason == "stopped":
         code = 128 + (stop.signal or signal.SIGINT)
         if engine is None:
@@ -382,16 +369,15 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return code
-    why = {"generations": "generation limit", "adequate": "adequate rule set", "target": "target fitness"}
     first = totals["first_adequate"]
     adequate = (
         f"first adequate at generation {first} ({run_dir.path / 'adequate.json'})"
         if first is not None
         else "no adequate rule set"
     )
-    n = outcome.generation
+    n, why = outcome.generation, run_session.STOP_REASONS[outcome.reason]
     print(
-        f"{s.algorithm} {config.maze.name}/{start}: stopped by the {why[outcome.reason]} after {n} "
+        f"{s.algorithm} {config.maze.name}/{start}: stopped by the {why} after {n} "
         f"generation{'s' * (n != 1)}, {totals['evaluations']} evaluations, {totals['elapsed']:.1f} s; "
         f"best fitness {outcome.best_fitness:.3f} m ({run_dir.path / 'best.json'}); {adequate}",
         file=sys.stderr if args.json else sys.stdout,

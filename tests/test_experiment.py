@@ -16,6 +16,7 @@ from coordinator.results.report import small_sample_warnings
 from coordinator.results.stats import proportion_ci, quantiles
 from coordinator.results.summary import ArmFigures, RunSummary
 from coordinator.runs import experiment_spec
+from tests.conftest import wait_for_workers
 from tests.helpers import animat, rest_of_output, spawn
 
 TIMING = {"wall_time", "elapsed"}
@@ -131,6 +132,45 @@ def test_builtin_specs_hold_the_papers_arms():
     assert sorted(e.population for n, e in engines.items() if n.startswith("pitt1-p")) == [10, 40, 200]
     assert engines["mich1-parents-25"].parents == 25 and engines["mich1-rules-400"].rules == 400
     assert {a.config(1).maze.name for a in params.arms} == {"warehouse"}
+
+
+def test_an_arm_that_validates_on_a_robot_is_refused_in_one_line_before_any_work(tmp_path):
+    spec = write_spec(
+        tmp_path, "seeds = 2\n[[arm]]\nname = 'a'\n[arm.config]\nrun = { validate_on = 'robot' }\n"
+    )
+    proc = animat("experiment", spec, "--in-process", "--out", tmp_path / "x", check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("animat: error: arm a: run.validate_on: an experiment does not validate")
+    assert proc.stderr.count("\n") == 1 and not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_an_experiment_quarantines_a_liar_and_resumed_gives_it_no_more_work(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    spec = write_spec(
+        tmp_path,
+        "seeds = [1]\n[[arm]]\nname = 'p'\nalgorithm = 'pitt1'\nmaze = 'corridor'\ngenerations = 8\n"
+        "[arm.config]\npitt1 = { population = 6, rules = 20 }\n",
+    )
+    workers(1)
+    rogues("liar", "lie")
+    wait_for_workers(session, namespace, 2)
+    out, run = tmp_path / "e", tmp_path / "e/runs/p-seed1"
+    proc = spawn("experiment", spec, "--connect", router, "--namespace", namespace, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (run / "quarantine.jsonl").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = rest_of_output(proc, 60)
+    assert proc.returncode == 130, err
+    (liar,) = [json.loads(line) for line in (run / "quarantine.jsonl").open()]
+    assert liar["worker"] == "liar"
+    stopped_at = len((run / "generations.jsonl").read_text().splitlines())
+    animat("experiment", "--resume", out, "--connect", router, "--namespace", namespace)
+    assert len((run / "quarantine.jsonl").read_text().splitlines()) == 1  # not given work, not caught again
+    records = [json.loads(line) for line in (run / "generations.jsonl").open()]
+    assert len(records) == 8 and all("liar" not in r["evaluated_by"] for r in records[stopped_at:])
 
 
 @pytest.mark.slow  # multi-process (the quick loop has none)
@@ -276,7 +316,7 @@ def test_paper_claims_are_judged_on_real_runs_for_both_mich1_credits(tmp_path):
         .replace('algorithm = "mich1"\n', 'algorithm = "mich1"\ngenerations = 46\n')
     )
     exp = Experiment.create(tmp_path / "exp", experiment_spec.parse(small, "paper.toml"))
-    run_all(exp, lambda c, run: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
+    run_all(exp, lambda c, run, quarantine: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
     write_report(exp.path, figures=False)
     doc = report(exp.path)
     rows = {(c["key"], c["credit"]): c for c in doc["claims"]}

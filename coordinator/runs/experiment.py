@@ -24,10 +24,10 @@ from coordinator.runs.config import RunConfig
 from coordinator.runs.evolve import StopFlag, evolve, open_run
 from coordinator.runs.experiment_spec import Arm, ExperimentSpec, run_name
 from coordinator.runs.rundir import RunDirectory, atomic_write
+from coordinator.runs.session import STOP_REASONS, Quarantine
 from shared import zenoh_config
 
 STATE_FILE = "experiment.json"
-WHY = {"generations": "generation limit", "adequate": "adequate rule set", "target": "target fitness"}
 
 
 @dataclass
@@ -127,16 +127,18 @@ def budget(arm: Arm) -> int:
 
 def run_all(
     exp: Experiment,
-    make_evaluator: Callable[[RunConfig, str], Evaluator],
+    make_evaluator: Callable[[RunConfig, str, Quarantine], Evaluator],
     jobs: int,
     stop: StopFlag,
-    on_start: Callable[[str, str], None] = lambda run, arm: None,
+    on_start: Callable[[str, str, Quarantine], None] = lambda run, arm, quarantine: None,
     on_generation: Callable[[str, dict], None] = lambda run, record: None,
     on_end: Callable[[RunEnd], None] = lambda end: None,
 ) -> list[RunEnd]:
     """Run every run not yet ended, ``jobs`` at once; a failed run fails its arm (no new runs of it).
 
     Returns how each run not already ended went. Stops between generations when ``stop`` is set.
+    ``make_evaluator(config, run, quarantine)``: the run's evaluator, which gives no work to the
+    workers ``quarantine.known()`` names and calls ``quarantine(worker, reason)`` on a new one.
     """
     failed_arms: dict[str, str] = {}  # a run that failed before is tried again
     todo = [job for job in exp.runs() if exp.ended.get(job[2], {}).get("state") != "finished"]
@@ -155,8 +157,9 @@ def run_all(
                 config, engine, totals = open_run(run_dir, None)
             else:
                 config, engine, totals = open_run(run_dir, arm.config(seed))
-            on_start(run, arm.name)
-            evaluator = make_evaluator(config, run)
+            quarantine = Quarantine(run_dir, lambda: engine.generation)
+            on_start(run, arm.name, quarantine)
+            evaluator = make_evaluator(config, run, quarantine)
             outcome = evolve(
                 run_dir, config, engine, totals, evaluator, stop, lambda r: on_generation(run, r)
             )
@@ -177,7 +180,7 @@ def run_all(
                     run,
                     arm.name,
                     "finished",
-                    f"{WHY[outcome.reason]} after {outcome.generation} generations, "
+                    f"{STOP_REASONS[outcome.reason]} after {outcome.generation} generations, "
                     f"best D {outcome.best_fitness:.3f} m, "
                     + ("no adequate rule set" if first is None else f"first adequate at generation {first}"),
                 )

@@ -66,6 +66,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.runs.evolve import StopFlag, trial_spec
     from coordinator.runs.experiment import Experiment, budget, run_all
     from coordinator.runs.experiment_progress import ExperimentProgress
+    from coordinator.runs.session import stop_on_signals
     from worker.serve import MAX_QUEUED
 
     _check_flags(
@@ -77,72 +78,66 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if args.spec:
             raise ValueError("give a SPEC or --resume DIR, not both (a resumed experiment keeps its spec)")
         exp = Experiment.open(args.resume)
+        _check_arms(exp.arms.values(), args)
     else:
         if not args.spec:
             raise ValueError("give a SPEC (a TOML file, or paper / paper-params), or --resume DIR")
         spec = experiment_spec.load(args.spec, {"evaluate_on": args.evaluate_on})
+        _check_arms(spec.arms, args)  # before the directory is made
         out = args.out or f"experiments/{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         exp = Experiment.create(out, spec)
-    network = zenoh_config.uses_network(args)
-    for arm in exp.arms.values():
-        routing.check_reachable(arm.config(0).run.evaluate_on, args.in_process, network)
-    stop = StopFlag()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop.signal = signum
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     arms = {name: len(exp.seeds) for name in exp.arms}
     budgets = {name: budget(arm) for name, arm in exp.arms.items()}
     done = {name: len(exp.finished(name)) for name in exp.arms}
     pool = None
     started = time.monotonic()
-    try:
-        with ExperimentProgress(arms, budgets, done, quiet=args.quiet) as progress:
-            n_runs = len(exp.seeds) * len(exp.arms)
-            progress.say(
-                f"experiment {exp.name}: {len(exp.arms)} arms x {len(exp.seeds)} seeds = {n_runs} runs, "
-                f"{sum(done.values())} already finished; directory {exp.path}"
-            )
-            if args.in_process:
-
-                def make_evaluator(config, run):
-                    return InProcessEvaluator(trial_spec(config))
-            else:
-                from coordinator.evaluation.launch import WorkerPool
-
-                pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
-
-                def make_evaluator(config, run):
-                    return pool.evaluator(
-                        trial_spec(config),
-                        config.run.evaluate_on,
-                        max_inflight=1,
-                        run_id=run_id(exp, run, args),
-                    )
-
-            jobs = _default_jobs(args, pool)
-            progress.say(f"{jobs} runs in flight at once")
-            if pool is not None and jobs > MAX_QUEUED:
+    with stop_on_signals(StopFlag()) as stop:
+        try:
+            with ExperimentProgress(arms, budgets, done, quiet=args.quiet) as progress:
+                n_runs = len(exp.seeds) * len(exp.arms)
                 progress.say(
-                    f"warning: --jobs {jobs} keeps more queries at each worker than its default queue of "
-                    f"{MAX_QUEUED}: start the workers with --max-queued {jobs} or more"
+                    f"experiment {exp.name}: {len(exp.arms)} arms x {len(exp.seeds)} seeds = {n_runs} runs, "
+                    f"{sum(done.values())} already finished; directory {exp.path}"
                 )
-            hooks = _Hooks(exp, progress, pool, args.namespace)
-            ends = run_all(
-                exp,
-                make_evaluator,
-                jobs,
-                stop,
-                on_start=hooks.start,
-                on_generation=hooks.generation,
-                on_end=hooks.end,
-            )
-    finally:
-        if pool is not None:
-            pool.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+                if args.in_process:
+
+                    def make_evaluator(config, run, quarantine):
+                        return InProcessEvaluator(trial_spec(config))
+                else:
+                    from coordinator.evaluation.launch import WorkerPool
+
+                    pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
+
+                    def make_evaluator(config, run, quarantine):
+                        return pool.evaluator(
+                            trial_spec(config),
+                            config.run.evaluate_on,
+                            max_inflight=1,
+                            run_id=run_id(exp, run, args),
+                            quarantined=quarantine.known(),
+                            on_quarantine=quarantine,
+                        )
+
+                jobs = _default_jobs(args, pool)
+                progress.say(f"{jobs} runs in flight at once")
+                if pool is not None and jobs > MAX_QUEUED:
+                    progress.say(
+                        f"warning: --jobs {jobs} keeps more queries at each worker than its default queue of "
+                        f"{MAX_QUEUED}: start the workers with --max-queued {jobs} or more"
+                    )
+                hooks = _Hooks(exp, progress, pool, args.namespace)
+                ends = run_all(
+                    exp,
+                    make_evaluator,
+                    jobs,
+                    stop,
+                    on_start=hooks.start,
+                    on_generation=hooks.generation,
+                    on_end=hooks.end,
+                )
+        finally:
+            if pool is not None:
+                pool.close()
     wall = time.monotonic() - started
     if stop.requested:
         finished = sum(len(exp.finished(name)) for name in exp.arms)
@@ -165,6 +160,21 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     for arm, error in errors.items():
         print(f"animat: arm {arm} failed: {error}", file=sys.stderr)
     return 1 if errors else 0
+
+
+def _check_arms(arms, args: argparse.Namespace) -> None:
+    """Refuse, before any run, an arm whose runs the flags cannot evaluate, or that validates on a
+    robot: an experiment's many runs at once would queue their validations at the one robot, and its
+    report does not read them (validate a run of ``animat evolve`` instead)."""
+    network = zenoh_config.uses_network(args)
+    for arm in arms:
+        s = arm.config(0).run
+        if s.validate_on is not None:
+            raise ValueError(
+                f"arm {arm.name}: run.validate_on: an experiment does not validate on a robot "
+                "(drop validate_on; animat evolve --validate-on validates one run)"
+            )
+        routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
 
 
 def run_id(exp, run: str, args: argparse.Namespace) -> str:
@@ -196,22 +206,21 @@ class _Hooks:
         self.exp, self.progress, self.pool, self.namespace = exp, progress, pool, namespace
         self.publishers: dict = {}
 
-    def start(self, run: str, arm: str) -> None:
+    def start(self, run: str, arm: str, quarantine) -> None:
         self.progress.start(run, arm)
         if self.pool is None:
             return
         from coordinator.evaluation.publish import RunPublisher
+        from coordinator.runs.session import about
 
-        c = self.exp.arms[arm].config(0)
-        about = {
-            "algorithm": c.run.algorithm,
-            "maze": c.maze.name,
-            "start": c.run.start or c.maze.default_start,
-            "generations": c.run.generations,
-        }
-        self.publishers[run] = RunPublisher(
-            self.pool.session, self.namespace, run_id(self.exp, run, self.pool.args), about
+        publisher = RunPublisher(
+            self.pool.session,
+            self.namespace,
+            run_id(self.exp, run, self.pool.args),
+            about(self.exp.arms[arm].config(0)),
         )
+        quarantine.publish_to(publisher)
+        self.publishers[run] = publisher
 
     def generation(self, run: str, record: dict) -> None:
         self.progress.generation(run, record)
