@@ -242,6 +242,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if done:
             print(f"{run_dir.path}: {done}; nothing to resume", file=sys.stderr)
             return 0
+        run_session.restore_network(run_dir.path, args, lambda message: print(message, file=sys.stderr))
         network = zenoh_config.uses_network(args)
         routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
     else:
@@ -303,6 +304,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                     )
                     if engine is None:
                         config, engine, totals = open_run(run_dir, config)
+                        run_session.record_network(run_dir.path, args)
                     progress.say(
                         f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
                         f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"

@@ -15,11 +15,13 @@ import msgpack
 import numpy as np
 import pytest
 
+from coordinator.cli import build_parser
 from coordinator.evaluation.evaluate import InProcessEvaluator
 from coordinator.evaluation.launch import free_loopback_port
 from coordinator.runs.config import RunConfig, RunSettings, from_dict, load
 from coordinator.runs.evolve import evolve, open_run, trial_spec
 from coordinator.runs.rundir import RunDirectory
+from coordinator.runs.session import record_network, restore_network
 from tests.helpers import animat, fitness_columns, spawn
 
 
@@ -459,3 +461,20 @@ def test_resume_refuses_flags_that_define_another_run_and_a_finished_run_starts_
     ]
     animat("evolve", "--resume", run, "--generations", 3, "--in-process", "--quiet")
     assert [c[0] for c in fitness_columns(run)] == [0, 1, 2]
+
+
+def test_a_resume_given_network_flags_uses_them_over_the_recorded_network_and_says_so(tmp_path):
+    started = build_parser().parse_args(["evolve", "--connect", "tcp/10.0.0.1:7447", "--namespace", "lab"])
+    record_network(tmp_path, started)
+    said: list[str] = []
+    bare = build_parser().parse_args(["evolve", "--resume", str(tmp_path)])
+    restore_network(tmp_path, bare, said.append)
+    assert (bare.connect, bare.namespace) == (["tcp/10.0.0.1:7447"], "lab")
+    other = build_parser().parse_args(["evolve", "--resume", str(tmp_path), "--connect", "tcp/10.0.0.2:7447"])
+    restore_network(tmp_path, other, said.append)
+    assert (other.connect, other.namespace) == (["tcp/10.0.0.2:7447"], "animat")
+    assert said == [
+        f"animat: resuming on the network {tmp_path} recorded: --connect tcp/10.0.0.1:7447 --namespace lab",
+        f"animat: resuming on the network the flags name, not the one {tmp_path} recorded "
+        "(--connect tcp/10.0.0.1:7447 --namespace lab)",
+    ]

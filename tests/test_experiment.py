@@ -145,7 +145,7 @@ def test_an_arm_that_validates_on_a_robot_is_refused_in_one_line_before_any_work
 
 
 @pytest.mark.slow
-def test_an_experiment_quarantines_a_liar_and_resumed_gives_it_no_more_work(
+def test_an_experiment_quarantines_a_liar_and_resumed_on_its_network_gives_it_no_more_work(
     tmp_path, router, namespace, workers, session, rogues
 ):
     spec = write_spec(
@@ -167,7 +167,11 @@ def test_an_experiment_quarantines_a_liar_and_resumed_gives_it_no_more_work(
     (liar,) = [json.loads(line) for line in (run / "quarantine.jsonl").open()]
     assert liar["worker"] == "liar"
     stopped_at = len((run / "generations.jsonl").read_text().splitlines())
-    animat("experiment", "--resume", out, "--connect", router, "--namespace", namespace)
+    resumed = animat("experiment", "--resume", out)  # no network flags: the recorded network
+    assert (
+        f"resuming on the network {out} recorded: --connect {router} --namespace {namespace}"
+        in resumed.stderr
+    )
     assert len((run / "quarantine.jsonl").read_text().splitlines()) == 1  # not given work, not caught again
     records = [json.loads(line) for line in (run / "generations.jsonl").open()]
     assert len(records) == 8 and all("liar" not in r["evaluated_by"] for r in records[stopped_at:])

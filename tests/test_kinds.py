@@ -83,9 +83,12 @@ def test_a_sim_run_never_reaches_a_robot_and_a_robot_run_only_robots(
         return info(session, namespace, sim)["evaluations"], info(session, namespace, robot)["evaluations"]
 
     counts = [served()]
-    for kind in ("sim", "robot"):
-        evolve_on(tmp_path, router, namespace, kind, kind)
-        counts.append(served())
+    evolve_on(tmp_path, router, namespace, "sim", "sim")
+    counts.append(served())
+    evolve_on(tmp_path, router, namespace, "robot", "robot", "--generations", "2")
+    resumed = animat("evolve", "--resume", tmp_path / "robot", "--generations", "3")  # its network, recorded
+    assert f"resuming on the network {tmp_path / 'robot'} recorded: --connect {router}" in resumed.stderr
+    counts.append(served())
     assert counts == [(0, 0), (3, 0), (3, 3)]  # Mich1: one trial a generation
 
 
@@ -138,10 +141,7 @@ def test_validation_on_a_robot_is_recorded_resumed_and_plotted_and_changes_no_re
     validate = ["--validate-on", "robot", "--validate-every", "2"]
     evolve_on(tmp_path, router, namespace, "sim", "run", *validate, "--generations", "2")
     assert [v["generation"] for v in validations(tmp_path / "run")] == [0, 1]  # 0 is due, 1 the last
-    animat(
-        "evolve", "--resume", tmp_path / "run", "--generations", "4", "--connect", router,
-        "--namespace", namespace,
-    )  # fmt: skip
+    animat("evolve", "--resume", tmp_path / "run", "--generations", "4")  # on the network it recorded
     assert fitness_columns(tmp_path / "run") == reference(tmp_path, "--generations", "4")
     records = validations(tmp_path / "run")
     assert [v["generation"] for v in records] == [0, 1, 2, 3]  # kept, not redone, and resumed

@@ -66,7 +66,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.runs.evolve import StopFlag, trial_spec
     from coordinator.runs.experiment import Experiment, budget, run_all
     from coordinator.runs.experiment_progress import ExperimentProgress
-    from coordinator.runs.session import stop_on_signals
+    from coordinator.runs.session import record_network, restore_network, stop_on_signals
     from worker.serve import MAX_QUEUED
 
     _check_flags(
@@ -78,6 +78,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if args.spec:
             raise ValueError("give a SPEC or --resume DIR, not both (a resumed experiment keeps its spec)")
         exp = Experiment.open(args.resume)
+        restore_network(exp.path, args, lambda message: print(message, file=sys.stderr))
         _check_arms(exp.arms.values(), args)
     else:
         if not args.spec:
@@ -86,6 +87,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         _check_arms(spec.arms, args)  # before the directory is made
         out = args.out or f"experiments/{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         exp = Experiment.create(out, spec)
+        record_network(exp.path, args)
     arms = {name: len(exp.seeds) for name in exp.arms}
     budgets = {name: budget(arm) for name, arm in exp.arms.items()}
     done = {name: len(exp.finished(name)) for name in exp.arms}
@@ -174,7 +176,7 @@ def _check_arms(arms, args: argparse.Namespace) -> None:
                 f"arm {arm.name}: run.validate_on: an experiment does not validate on a robot "
                 "(drop validate_on; animat evolve --validate-on validates one run)"
             )
-        routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
+        routing.check_reachable(s.evaluate_on, args.in_process, network)
 
 
 def run_id(exp, run: str, args: argparse.Namespace) -> str:

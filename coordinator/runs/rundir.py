@@ -13,6 +13,9 @@ Layout::
                          kept on resume
     validation.jsonl     with [run] validate_on: one JSON record per validation on a robot
                          (coordinator/evaluation/validate.py); kept on resume
+    network.json         the zenoh network flags the run started with (``connect``, ``listen``, ``namespace``,
+                         ``zenoh_config``, ``tls`` ...; files as absolute paths), which ``--resume`` reuses
+                         unless given others; absent for a run on local workers or in-process; mode 0600
     .lock                locked (lockf) by the process running the run, so no two run it at once
     endpoint.json        while a run on zenoh runs: where its network is reached (``connect``
                          endpoints), its ``namespace`` and ``run`` id (and ``tls``: the coordinator's
