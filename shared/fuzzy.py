@@ -1,4 +1,4 @@
-"""The Mamdani fuzzy logic system of the paper (§2.3, Figure 2; SPEC.md).
+"""The Mamdani fuzzy logic system of the paper (§2.3, Figure 2; docs/model.md).
 
 Membership functions (MFs) are unit-height triangles forming a partition:
 MF k peaks at centre k and falls to 0 at the neighbouring centres; the end

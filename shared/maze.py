@@ -30,7 +30,7 @@ import numpy as np
 from shared import checks, kernel
 
 SENSOR_ANGLES = (0.0, math.pi / 4, math.pi / 2, -math.pi / 4, -math.pi / 2)
-"""Sensor directions from straight ahead, rad, in rule-field order (SPEC.md)."""
+"""Sensor directions from straight ahead, rad, in rule-field order (docs/model.md, Sensors)."""
 MAX_RANGE = 5.0
 """Maximum sensor range, m."""
 BUILTIN = ("corridor", "warehouse")

@@ -2,7 +2,7 @@
 
 A rule is six integers ``(front, left45, left90, right45, right90, out)``: a
 1-based input membership function (MF) id for each distance sensor, in the
-sensor order of SPEC.md, and a 1-based output MF id. A rule set is an int
+sensor order of docs/model.md, and a 1-based output MF id. A rule set is an int
 array of shape (R, 6); a batch of rule sets is (B, R, 6).
 """
 

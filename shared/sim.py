@@ -1,4 +1,4 @@
-"""The simulated robot and its trials (paper §2.1 and §5; SPEC.md).
+"""The simulated robot and its trials (paper §2.1 and §5; docs/model.md).
 
 The trial contract, honoured by the simulated worker, the real-robot worker
 and the tests: a rule set (R, 6), a maze, a start and a seed give a
@@ -127,13 +127,13 @@ def sensor_normal(seed: object, step: object, sensor: object) -> np.ndarray:
 
 
 ADEQUATE_FRACTION = 0.4
-"""An adequate trial reaches at least this fraction of the maze's diagonal (SPEC.md)."""
+"""An adequate trial reaches at least this fraction of the maze's diagonal (docs/model.md)."""
 
 
 def is_adequate(
     result: TrialResult, maze: Maze, max_steps: int = MAX_STEPS, fraction: float = ADEQUATE_FRACTION
 ) -> bool:
-    """SPEC.md: no collision in the full trial and D >= fraction × the maze's diagonal."""
+    """Adequate (docs/model.md): no collision in the full trial and D >= fraction × the maze's diagonal."""
     return not result.collided and result.steps >= max_steps and result.distance >= fraction * maze.diagonal
 
 

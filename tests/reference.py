@@ -9,7 +9,7 @@ import numpy as np
 
 
 def input_mf(d: float, k: int) -> float:
-    """Membership of distance d (m) in input MF k (1-based), straight from SPEC.md."""
+    """Membership of distance d (m) in input MF k (1-based), straight from docs/model.md."""
     d = min(max(d, 0.0), 5.0)
     if k == 1:
         return max(0.0, 1.0 - d / 2.5)

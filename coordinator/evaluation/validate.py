@@ -11,7 +11,7 @@ time; one that falls due meanwhile waits, and a later one replaces it (the
 latest best wins). At the run's end :meth:`Validator.close` waits for what is
 still out at most ``wait`` s. A validation never touches the engine, its seeds
 or the run's evaluator, so a run's results are those of the same run without
-it (SPEC.md, Determinism). A resumed run does not re-validate a generation
+it (docs/model.md, Determinism). A resumed run does not re-validate a generation
 already in validation.jsonl: its best rule set is the same (determinism again).
 """
 

@@ -1,7 +1,7 @@
 """One trial on a robot as a pure control loop: readings in, commands out, a TrialResult at the end.
 
 No I/O here: ``worker.robot.backend`` feeds it the readings it hears and
-publishes the commands it returns. The loop is the simulator's (SPEC.md,
+publishes the commands it returns. The loop is the simulator's (docs/robot.md,
 "A real robot"): at each new range reading, infer θ with the rule set, command
 linear.x = the robot's speed and angular.z = −ω_max·θ/π (ROS turns
 counter-clockwise positive, the paper's θ clockwise), both clamped. The pose
