@@ -14,6 +14,7 @@ from typing import NoReturn
 import numpy as np
 
 from coordinator.engines.mich1 import CREDITS
+from coordinator.engines.registry import DEFAULT_ENGINE, ENGINES
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
@@ -536,11 +537,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="also draw the trajectory to this image file")
     p.set_defaults(func=cmd_trial)
 
-    p = sub.add_parser("evolve", help="evolve a rule base with Pitt1 or Mich1")
-    p.add_argument("--algorithm", choices=("pitt1", "mich1"), help="learning architecture (default pitt1)")
+    p = sub.add_parser("evolve", help=f"evolve a rule base ({', '.join(ENGINES)})")
+    p.add_argument(
+        "--algorithm",
+        choices=ENGINES,
+        help=f"learning architecture (default {DEFAULT_ENGINE}): "
+        + "; ".join(f"{name}, {e.summary}" for name, e in ENGINES.items()),
+    )
     p.add_argument("--maze", help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})")
     p.add_argument("--start", help="named start (default: the maze's first)")
-    p.add_argument("--generations", type=int, help="generation limit (default 50 for pitt1, 200 for mich1)")
+    limits = ", ".join(f"{e.generations} for {name}" for name, e in ENGINES.items())
+    p.add_argument("--generations", type=int, help=f"generation limit (default {limits})")
     p.add_argument("--seed", type=int, help="the run's seed (default 0)")
     p.add_argument("--config", help="TOML config file (docs/config.md); flags override its [run] keys")
     p.add_argument("--out", help="run directory (default runs/ALGORITHM-MAZE-seedS-TIME)")

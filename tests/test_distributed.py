@@ -11,6 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from coordinator.engines.registry import ENGINES
 from coordinator.evaluation.launch import stop_processes
 from shared.fuzzy import FuzzySystem
 from shared.maze import Maze
@@ -53,9 +54,16 @@ def over_zenoh(tmp_path, router, namespace, args, name, *extra):
     return fitness_columns(tmp_path / name)
 
 
+ENGINE_RUNS = {"pitt1": PITT1, "mich1": MICH1}
+"""The run each engine is tested with on workers; any other registered engine: a short corridor run."""
+
+
 @pytest.mark.slow  # multi-process (the quick loop has none)
-@pytest.mark.parametrize("args", [PITT1, MICH1], ids=["pitt1", "mich1"])
-def test_router_and_two_workers_equal_in_process(tmp_path, router, namespace, workers, args):
+@pytest.mark.parametrize("name", ENGINES)
+def test_router_and_two_workers_equal_in_process(tmp_path, router, namespace, workers, name):
+    args = ENGINE_RUNS.get(
+        name, ["--algorithm", name, "--maze", "corridor", "--seed", "12", "--generations", "3"]
+    )
     workers(2)
     assert over_zenoh(tmp_path, router, namespace, args, "zenoh") == in_process(tmp_path, args, "local")
 

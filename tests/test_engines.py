@@ -6,6 +6,8 @@ from coordinator.engines import mich1, pitt1
 from coordinator.engines.mich1 import Mich1, Mich1Config
 from coordinator.engines.operators import mutate, mutate_rest, trial_seeds
 from coordinator.engines.pitt1 import Pitt1, Pitt1Config
+from coordinator.engines.random_search import RandomSearch, RandomSearchConfig
+from coordinator.engines.registry import ENGINES
 from shared.rules import random_rule_set, validate_rule_sets
 from shared.sim import TrialResult
 
@@ -139,8 +141,10 @@ def test_mich1_keeps_exactly_its_50_best_rules():
 
 def test_engines_never_produce_invalid_mf_ids_and_resume_from_state():
     rng = np.random.default_rng(6)
-    engines = [(Pitt1, None, 40)] + [(Mich1, Mich1Config(credit=credit), 1) for credit in mich1.CREDITS]
-    for engine_cls, config, n_results in engines:
+    engines = [(e, e.config_class()) for e in ENGINES.values()]
+    engines += [(Mich1, Mich1Config(credit=credit)) for credit in mich1.CREDITS]
+    for engine_cls, config in engines:
+        n_results = config.trials_per_generation
         engine = engine_cls(config, seed=7)
         for _ in range(15):
             candidates = engine.ask()
@@ -164,12 +168,30 @@ def test_engines_never_produce_invalid_mf_ids_and_resume_from_state():
         assert twin.generation == engine.generation == 16
 
 
-def test_same_seed_same_candidates():
-    assert np.array_equal(Pitt1(seed=9).ask(), Pitt1(seed=9).ask())
-    assert not np.array_equal(Pitt1(seed=9).ask(), Pitt1(seed=10).ask())
+@pytest.mark.parametrize("engine_class", ENGINES.values(), ids=ENGINES)
+def test_same_seed_same_candidates_and_the_registry_entry_is_whole(engine_class):
+    assert np.array_equal(engine_class(seed=9).ask(), engine_class(seed=9).ask())
+    assert not np.array_equal(engine_class(seed=9).ask(), engine_class(seed=10).ask())
+    config = engine_class.config_class()
+    assert engine_class(seed=9).ask().shape[0] == config.trials_per_generation
+    assert engine_class.generations >= 1 and engine_class.summary
+    assert all(hasattr(config, key) for key in engine_class.settings)
+    assert isinstance(config.needs_credit, bool)
 
 
-@pytest.mark.parametrize("engine_class", [Pitt1, Mich1])
+def test_random_search_draws_fresh_rule_sets_whatever_the_results():
+    engine = RandomSearch(RandomSearchConfig(population=5, rules=8), seed=4)
+    twin = RandomSearch(RandomSearchConfig(population=5, rules=8), seed=4)
+    first = engine.ask().copy()
+    engine.tell(fake_results(np.zeros(5), 8, np.zeros(8)))
+    twin.tell(fake_results(np.full(5, 3.0), 8, np.ones(8)))
+    np.testing.assert_array_equal(engine.ask(), twin.ask())  # the results change nothing
+    assert not np.array_equal(engine.ask(), first) and engine.generation == 1
+    with pytest.raises(ValueError, match="random expects 5 results, got 4"):
+        engine.tell(fake_results(np.zeros(4), 8, np.zeros(8)))
+
+
+@pytest.mark.parametrize("engine_class", ENGINES.values(), ids=ENGINES)
 def test_candidates_cannot_change_the_engine(engine_class):
     engine = engine_class(seed=3)
     candidates = engine.ask()
@@ -192,6 +214,7 @@ def test_trial_seeds_depend_only_on_run_generation_and_index():
         (lambda: Pitt1Config(crossover=1.2), r"pitt1.crossover is a probability and must lie in \[0, 1\]"),
         (lambda: Mich1Config(mutation=-0.1), r"mich1.mutation is a probability"),
         (lambda: Mich1Config(parents=200), "mich1.parents .* must be fewer than mich1.rules"),
+        (lambda: RandomSearchConfig(rules=0), "random.rules must be a positive integer"),
     ],
 )
 def test_bad_engine_parameters_are_refused(make, message):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from coordinator.cli import build_parser
+from coordinator.engines.registry import ENGINES
 from coordinator.evaluation.evaluate import InProcessEvaluator
 from coordinator.evaluation.launch import free_loopback_port
 from coordinator.runs.config import RunConfig, RunSettings, from_dict, load
@@ -274,6 +275,28 @@ def test_a_resumed_mich1_run_equals_an_unstopped_one(tmp_path, credit):
     assert a == b and len(a["strength"]) == 200
 
 
+@pytest.mark.parametrize("name", ENGINES)
+def test_every_engine_runs_and_resumes_identically_in_process(tmp_path, name):
+    small = {k: 6 for k in ("population", "rules") if k in ENGINES[name].settings}
+    doc = {
+        "run": {"algorithm": name, "seed": 5},
+        name: {**small, **({"parents": 2} if name == "mich1" else {})},
+    }
+
+    def run(where, generations, resume=False):
+        run_dir = RunDirectory(tmp_path / where)
+        fresh = None if resume else from_dict(doc, {"generations": generations})
+        config, engine, totals = open_run(run_dir, fresh, generations=generations if resume else None)
+        evolve(run_dir, config, engine, totals, InProcessEvaluator(trial_spec(config)))
+        return run_dir
+
+    whole = run("whole", 2)
+    run("cut", 1)
+    cut = run("cut", 2, resume=True)
+    assert fitness_columns(cut.path) == fitness_columns(whole.path) and len(fitness_columns(cut.path)) == 2
+    assert whole.read_checkpoint()["engine"] == cut.read_checkpoint()["engine"]
+
+
 @pytest.mark.slow
 def test_mich1_improves_its_best_fitness_over_30_generations():
     from coordinator.engines.operators import trial_seeds
@@ -328,9 +351,9 @@ def test_documented_example_config_is_every_default():
     assert block in example  # config.md shows the file's text
     assert load(docs / "example.toml").to_dict() == RunConfig().to_dict()
     shown = tomllib.loads(block)
-    mich1 = from_dict({"run": {"algorithm": "mich1"}}).to_dict()["mich1"]
-    defaults = {**RunConfig().to_dict(), "mich1": mich1}
-    for section in ("pitt1", "mich1", "robot", "fuzzy", "trial"):
+    engines = {name: from_dict({"run": {"algorithm": name}}).to_dict()[name] for name in ENGINES}
+    defaults = {**RunConfig().to_dict(), **engines}
+    for section in (*ENGINES, "robot", "fuzzy", "trial"):
         assert set(shown[section]) == set(defaults[section]), section  # every key, none left out
     unset = {k for k, v in defaults["run"].items() if v is None} | {"generations"}  # by algorithm: commented
     assert set(shown["run"]) == set(defaults["run"]) - unset

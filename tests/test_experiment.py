@@ -192,6 +192,17 @@ def test_each_run_is_the_run_animat_evolve_makes(tmp_path):
     assert mine == theirs
 
 
+@pytest.mark.slow  # learning runs
+def test_a_random_search_arm_has_pitt1s_budget_and_is_compared_with_it(tmp_path):
+    random_arm = SMALL.split("[[arm]]")[1].replace("pitt1", "random")
+    text = SMALL.split('[[arm]]\nname = "mich1')[0] + "[[arm]]" + random_arm
+    animat("experiment", write_spec(tmp_path, text), "--in-process", "--out", tmp_path / "exp")
+    doc = report(tmp_path / "exp")
+    a, b = doc["arms"]["pitt1-corridor"], doc["arms"]["random-corridor"]
+    assert (b["algorithm"], b["runs"], b["trial_budget"]) == ("random", 2, a["trial_budget"])
+    assert [(c["a"], c["b"]) for c in doc["comparisons"]] == [("pitt1-corridor", "random-corridor")]
+
+
 @pytest.mark.slow  # multi-process (the quick loop has none)
 def test_report_has_the_keys_and_animat_report_rebuilds_it(tmp_path):
     spec = write_spec(tmp_path)

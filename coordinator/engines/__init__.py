@@ -1,1 +1,2 @@
-"""GA engines in ask/tell form: Pitt1, Mich1 and the operators they share (pure numpy, no I/O)."""
+"""Engines in ask/tell form: Pitt1, Mich1, random search and the operators they share (pure numpy,
+no I/O); :mod:`coordinator.engines.registry` names them all."""

@@ -1,5 +1,6 @@
-"""What Pitt1 and Mich1 share: a seeded generator, a generation count, the rules being evolved
-(``genes``, int64 MF ids), and their state as plain data for checkpoints."""
+"""What every engine shares: a seeded generator, a generation count, the rules being evolved
+(``genes``, int64 MF ids), and their state as plain data for checkpoints; and the contract an
+engine honours (:class:`Engine`) to be registered in :mod:`coordinator.engines.registry`."""
 
 from __future__ import annotations
 
@@ -28,10 +29,26 @@ def read_only_view(genes: np.ndarray) -> np.ndarray:
 
 
 class Engine:
-    """Base of the ask/tell engines; a subclass sets ``name``, ``config_class`` and ``initial_genes``."""
+    """Base of the ask/tell engines. The contract, for an engine to be registered:
+
+    - class attributes: ``name`` (``[run] algorithm``, and its config section ``[name]``),
+      ``config_class``, ``generations`` (the default generation limit), ``settings`` (the names of
+      the config parameters a report shows an arm by) and ``summary`` (one line for ``--help``);
+    - ``config_class``: a frozen dataclass whose keys are the section's, that checks them in
+      ``__post_init__`` (a ValueError naming ``name.key``), with ``n_input_mfs``/``n_output_mfs``,
+      and the properties ``needs_credit`` (trials must report per-rule credit) and
+      ``trials_per_generation`` (candidates ``ask`` gives);
+    - ``initial_genes()``, ``ask()`` (int64 (candidates, rules, 6), read-only) and ``tell(results)``
+      (the candidates' TrialResults, in order; advances ``generation``); no I/O, all randomness
+      from ``self.rng``;
+    - ``state()``/``from_state()`` round-trip through msgpack (extend them for extra state).
+    """
 
     name = ""
     config_class: type
+    generations: int
+    settings: tuple[str, ...]
+    summary: str
 
     def __init__(self, config=None, seed: int = 0) -> None:
         self.config = config or self.config_class()

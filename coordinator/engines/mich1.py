@@ -53,6 +53,11 @@ class Mich1Config:
         paper's activity × D."""
         return self.credit != "paper"
 
+    @property
+    def trials_per_generation(self) -> int:
+        """One: the rules of the one rule set are the population."""
+        return 1
+
     def __post_init__(self) -> None:
         check_positive("mich1.rules", self.rules)
         check_positive("mich1.parents", self.parents)
@@ -105,6 +110,9 @@ class Mich1(Engine):
 
     name = "mich1"
     config_class = Mich1Config
+    generations = 200
+    settings = ("rules", "parents")
+    summary = "Michigan-style GA: the rules of one rule set evolve (paper §4)"
 
     def __init__(self, config=None, seed: int = 0) -> None:
         super().__init__(config, seed)

@@ -55,6 +55,10 @@ class Pitt1Config:
         """Pitt1 selects on D alone: its trials need no per-rule credit (``shared.credit``)."""
         return False
 
+    @property
+    def trials_per_generation(self) -> int:
+        return self.population
+
 
 @jit
 def offspring(population, fitness, u, crossover):
@@ -99,6 +103,9 @@ class Pitt1(Engine):
 
     name = "pitt1"
     config_class = Pitt1Config
+    generations = 50
+    settings = ("population", "rules")
+    summary = "Pittsburgh-style GA: a population of whole rule sets (paper §3)"
 
     def initial_genes(self) -> np.ndarray:
         c = self.config

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coordinator.engines.registry import ENGINES
 from coordinator.results.stats import finite
 from coordinator.runs import config as run_config
 from coordinator.runs.config import RunConfig
@@ -176,14 +177,14 @@ def _survived(run_dir: RunDirectory, generation: int, max_steps: int) -> bool | 
 def arm_figures(name: str, config: RunConfig, runs: list[RunSummary]) -> ArmFigures:
     """An arm's :class:`ArmFigures` from its resolved config and its runs."""
     engine = config.engine
-    keys = ("population", "rules") if config.run.algorithm == "pitt1" else ("rules", "parents")
+    keys = ENGINES[config.run.algorithm].settings
     return ArmFigures(
         name=name,
         algorithm=config.run.algorithm,
         maze=config.maze.name,
         start=config.run.start or config.maze.default_start,
         generation_limit=config.run.generations,
-        trials_per_generation=getattr(engine, "population", 1),
+        trials_per_generation=engine.trials_per_generation,
         fit_distance=config.trial.adequate_fraction * config.maze.diagonal,
         diagonal=config.maze.diagonal,
         credit=getattr(engine, "credit", None),

@@ -1,9 +1,10 @@
 """A run's configuration: TOML sections -> validated dataclasses, and back to plain data.
 
-Sections (every key optional; SPEC.md's values are the defaults; see docs/config.md):
+Sections (every key optional; the paper's values are the defaults; see docs/config.md):
 ``[run]`` algorithm, maze, start, generations, seed, until_adequate, target_fitness, evaluate_on,
 validate_on, validate_every;
-``[pitt1]`` / ``[mich1]`` the engine parameters; ``[robot]`` the simulated robot;
+one per engine of :data:`~coordinator.engines.registry.ENGINES` (``[pitt1]``, ``[mich1]``,
+``[random]``), its parameters; ``[robot]`` the simulated robot;
 ``[fuzzy]`` the MF partitions and cut-off; ``[trial]`` max_steps, adequate_fraction, blame_window.
 """
 
@@ -14,9 +15,9 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from coordinator.engines.mich1 import Mich1, Mich1Config
+from coordinator.engines.engine import Engine
 from coordinator.engines.operators import check_positive
-from coordinator.engines.pitt1 import Pitt1, Pitt1Config
+from coordinator.engines.registry import DEFAULT_ENGINE, ENGINES
 from coordinator.evaluation.routing import EVALUATE_ON, VALIDATE_ON
 from shared.credit import BLAME_WINDOW
 from shared.fuzzy import FuzzySystem
@@ -28,15 +29,12 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-ENGINES = {"pitt1": (Pitt1, Pitt1Config), "mich1": (Mich1, Mich1Config)}
-DEFAULT_GENERATIONS = {"pitt1": 50, "mich1": 200}
-
 
 @dataclass(frozen=True)
 class RunSettings:
     """[run]: what to evolve where, and when to stop."""
 
-    algorithm: str = "pitt1"
+    algorithm: str = DEFAULT_ENGINE
     maze: str = "corridor"
     start: str | None = None
     generations: int | None = None
@@ -63,7 +61,7 @@ class RunSettings:
         if self.algorithm not in ENGINES:
             raise ValueError(f"run.algorithm must be one of {', '.join(ENGINES)}, got {self.algorithm!r}")
         if self.generations is None:
-            object.__setattr__(self, "generations", DEFAULT_GENERATIONS[self.algorithm])
+            object.__setattr__(self, "generations", ENGINES[self.algorithm].generations)
         check_positive("run.generations", self.generations)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"run.seed must be a non-negative integer, got {self.seed!r}")
@@ -108,15 +106,15 @@ class RunConfig:
     """Everything a run needs, resolved: the maze is carried whole, not by name."""
 
     run: RunSettings = field(default_factory=RunSettings)
-    engine: Pitt1Config | Mich1Config = field(default_factory=Pitt1Config)
+    engine: object = field(default_factory=ENGINES[DEFAULT_ENGINE].config_class)
+    """The engine's config: an instance of ``ENGINES[run.algorithm].config_class``."""
     robot: Robot = field(default_factory=Robot)
     fuzzy: FuzzySystem = field(default_factory=FuzzySystem)
     trial: TrialSettings = field(default_factory=TrialSettings)
     maze: Maze = field(default_factory=lambda: Maze.builtin("corridor"))
 
-    def make_engine(self) -> Pitt1 | Mich1:
-        engine_cls, _ = ENGINES[self.run.algorithm]
-        return engine_cls(self.engine, seed=self.run.seed)
+    def make_engine(self) -> Engine:
+        return ENGINES[self.run.algorithm](self.engine, seed=self.run.seed)
 
     def to_dict(self) -> dict:
         """Plain data (JSON/TOML-able) that :func:`from_dict` reads back to an equal config."""
@@ -146,7 +144,7 @@ def _section(cls: type, doc: dict, name: str):
 
 def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
     """Validate a config document (the TOML structure); ``overrides`` replace [run] keys."""
-    known_sections = {"run", "pitt1", "mich1", "robot", "fuzzy", "trial", "maze"}
+    known_sections = {"run", *ENGINES, "robot", "fuzzy", "trial", "maze"}
     for key in doc:
         if key not in known_sections:
             raise ValueError(f"unknown section [{key}] (known: {', '.join(sorted(known_sections))})")
@@ -154,10 +152,10 @@ def from_dict(doc: dict, overrides: dict | None = None) -> RunConfig:
     if not isinstance(doc.get("run", {}), dict):
         raise ValueError("[run] must be a table of keys")
     run = _section(RunSettings, {"run": {**doc.get("run", {}), **given}}, "run")
-    for name, (_, section_config) in ENGINES.items():
+    for name, engine_cls in ENGINES.items():
         if name in doc:
-            _section(section_config, doc, name)  # a section for the other engine is checked too
-    _, engine_config = ENGINES[run.algorithm]
+            _section(engine_cls.config_class, doc, name)  # a section for another engine is checked too
+    engine_config = ENGINES[run.algorithm].config_class
     if isinstance(doc.get("maze"), dict) and "maze" not in given:
         maze = Maze.from_dict(doc["maze"], where="config maze")  # a run directory's resolved maze
     else:

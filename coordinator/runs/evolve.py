@@ -2,7 +2,7 @@
 
 A run started afresh and a run resumed from its checkpoint take the same path
 through here, so a resumed run is identical, generation for generation, to one
-that was never stopped (SPEC.md, Determinism): the engine's state carries its
+that was never stopped (docs/model.md, Determinism): the engine's state carries its
 random generator and trial seeds depend only on (run seed, generation, index).
 """
 
@@ -15,9 +15,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from coordinator.engines.operators import trial_seeds
+from coordinator.engines.registry import ENGINES
 from coordinator.evaluation.evaluate import Evaluator, TrialSpec
 from coordinator.runs import config as run_config
-from coordinator.runs.config import ENGINES, RunConfig
+from coordinator.runs.config import RunConfig
 from coordinator.runs.rundir import RunDirectory
 from shared.sim import TrialResult, best_index, is_adequate
 
@@ -113,8 +114,7 @@ def open_run(run_dir: RunDirectory, config: RunConfig | None, generations: int |
             )
         run_dir.keep_records_before(0)  # a crash between generation 0's record and its checkpoint
         return config, config.make_engine(), _fresh_totals()
-    engine_cls, _ = ENGINES[config.run.algorithm]
-    engine = engine_cls.from_state(state["engine"])
+    engine = ENGINES[config.run.algorithm].from_state(state["engine"])
     run_dir.keep_records_before(engine.generation)
     return config, engine, state["totals"]
 

@@ -121,8 +121,7 @@ class RunEnd:
 def budget(arm: Arm) -> int:
     """The most trials a run of ``arm`` can take: its generation limit × trials per generation."""
     config = arm.config(0)
-    per_generation = getattr(config.engine, "population", 1)
-    return config.run.generations * per_generation
+    return config.run.generations * config.engine.trials_per_generation
 
 
 def run_all(
