@@ -550,7 +550,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--generations", type=int, help=f"generation limit (default {limits})")
     p.add_argument("--seed", type=int, help="the run's seed (default 0)")
     p.add_argument("--config", help="TOML config file (docs/config.md); flags override its [run] keys")
-    p.add_argument("--out", help="run directory (default runs/ALGORITHM-MAZE-seedS-TIME)")
+    p.add_argument(
+        "--out",
+        help="run directory (default runs/ALGORITHM-MAZE-START-seedS-YYYYmmdd-HHMMSS, the start time)",
+    )
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument(
         "--credit",

@@ -30,8 +30,9 @@ DEFAULT_NAMESPACE = "animat"
 MAX_REQUEST_BYTES = 4 * 1024 * 1024
 """Default largest request a worker accepts (bytes); a Pitt1 generation is ~15 kB."""
 
-MAX_STEPS = 1_000_000
-"""Most steps per trial a request may ask for."""
+MAX_REQUEST_STEPS = 1_000_000
+"""Most steps per trial a request may ask for (a worker's bound; ``shared.sim.MAX_STEPS``, 2000, is
+a trial's default length)."""
 _MAX_MAP_LEN = 4096
 """Most entries of any msgpack map in a request (a maze has at most 100 starts)."""
 
@@ -407,8 +408,8 @@ class RequestDecoder:
             raise ProtocolError(f"seeds must be {shape[0]} integers in [0, 2**63), one per rule set")
         maze, start, robot, fuzzy = self._trial_settings(doc)
         max_steps = _field(doc, "max_steps", int)
-        if not 1 <= max_steps <= MAX_STEPS:
-            raise ProtocolError(f"max_steps must lie in 1..{MAX_STEPS}, got {max_steps}")
+        if not 1 <= max_steps <= MAX_REQUEST_STEPS:
+            raise ProtocolError(f"max_steps must lie in 1..{MAX_REQUEST_STEPS}, got {max_steps}")
         blame_window = _optional(doc, "blame_window", int, BLAME_WINDOW)
         if isinstance(blame_window, bool) or not 0 <= blame_window <= 1_000_000:
             raise ProtocolError(f"blame_window must lie in 0..1000000, got {blame_window}")

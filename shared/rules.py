@@ -73,16 +73,11 @@ def random_rule_set(
     return np.concatenate([inputs, outputs], axis=-1).astype(np.int64)
 
 
-def save_rule_set(path: str | Path, rules: np.ndarray, **meta: object) -> None:
-    """Write a rule set as JSON: ``{"fields": [...], "rules": [[...], ...], **meta}``."""
-    doc = {"fields": list(FIELDS), "rules": np.asarray(rules).tolist(), **meta}
-    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-
-
 def load_rule_set(
     path: str | Path, n_input_mfs: int = N_INPUT_MFS, n_output_mfs: int = N_OUTPUT_MFS
 ) -> np.ndarray:
-    """Read a rule set JSON file (as written by :func:`save_rule_set`, or a bare list of rules)."""
+    """Read a rule set JSON file: ``{"fields": [...], "rules": [[...], ...], ...}`` (as a run's
+    best.json), or a bare list of rules."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())

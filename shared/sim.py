@@ -25,7 +25,8 @@ from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
 from shared.rules import N_SENSORS, validate_rule_sets
 
 MAX_STEPS = 2000
-"""Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
+"""Steps in a full trial by default (``[trial] max_steps``): 200 s of simulated time at dt = 0.1 s.
+Not ``shared.protocol.MAX_REQUEST_STEPS``, the most a request may ask for."""
 CHUNK_WORK = 2 * 10**6
 """Rule evaluations plus ray-box tests per kernel call between checks for abandoning (~0.01 s)."""
 

@@ -8,6 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from shared.rules import FIELDS
+
 FITNESS_COLUMNS = (
     "generation",
     "evaluations",
@@ -33,6 +37,12 @@ PITT1 = [
     "--generations",
     "4",
 ]
+
+
+def write_rule_set(path: str | Path, rules) -> None:
+    """A rule set file as ``animat replay`` reads it: ``{"fields": [...], "rules": [[...], ...]}``."""
+    doc = {"fields": list(FIELDS), "rules": np.asarray(rules).tolist()}
+    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
 
 def animat(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -2,8 +2,8 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from shared.rules import random_rule_set, save_rule_set
-from tests.helpers import animat
+from shared.rules import random_rule_set
+from tests.helpers import animat, write_rule_set
 
 
 def test_version():
@@ -20,7 +20,7 @@ def test_trial_random_prints_one_summary_line():
 
 def test_trial_of_a_rule_set_file_with_a_named_start(tmp_path):
     path = tmp_path / "rules.json"
-    save_rule_set(path, random_rule_set(np.random.default_rng(0), 50))
+    write_rule_set(path, random_rule_set(np.random.default_rng(0), 50))
     out = animat("trial", str(path), "--maze", "warehouse", "--start", "closed").stdout
     assert out.startswith("warehouse/closed: D=")
 

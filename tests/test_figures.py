@@ -16,9 +16,9 @@ from matplotlib.transforms import Bbox
 from coordinator.results.figures import draw_maze, fitness_figure, save_trial_figure, trial_figure
 from coordinator.results.saved import load_saved
 from shared.maze import Maze
-from shared.rules import random_rule_set, save_rule_set
+from shared.rules import random_rule_set
 from shared.sim import TrialResult
-from tests.helpers import animat
+from tests.helpers import animat, write_rule_set
 
 
 def data_box(ax, artist) -> Bbox:
@@ -70,7 +70,7 @@ def test_activity_legend_beside_the_maze_and_a_corner_collision_drawn_whole(tmp_
 def test_replay_title_names_the_file_not_its_path(tmp_path):
     path = tmp_path / "deep" / "er" / "rules.json"
     path.parent.mkdir(parents=True)
-    save_rule_set(path, random_rule_set(np.random.default_rng(0), 20))
+    write_rule_set(path, random_rule_set(np.random.default_rng(0), 20))
     assert load_saved(path).name == "rules.json"
     run = tmp_path / "a-run"
     animat("evolve", "--generations", 2, "--in-process", "--quiet", "--out", run)

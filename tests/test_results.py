@@ -13,8 +13,8 @@ from coordinator.evaluation.publish import RunPublisher
 from coordinator.results.export import rule_words, steering_words, to_fcl, to_fll
 from shared.fuzzy import FuzzyController, FuzzySystem
 from shared.protocol import run_key
-from shared.rules import random_rule_set, save_rule_set
-from tests.helpers import animat, rest_of_output, spawn
+from shared.rules import random_rule_set
+from tests.helpers import animat, rest_of_output, spawn, write_rule_set
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +86,7 @@ def test_rules_in_words_name_the_right_mfs(tmp_path):
     assert steering_words(-math.pi) == "steer π left"
     assert steering_words(3 * math.pi / 8) == "steer 3π/8 right"
     path = tmp_path / "rules.json"
-    save_rule_set(path, [[1, 2, 3, 1, 2, 13], [3, 3, 3, 3, 3, 9]])
+    write_rule_set(path, [[1, 2, 3, 1, 2, 13], [3, 3, 3, 3, 3, 9]])
     out = animat("rules", path).stdout
     assert "rule   0: IF front IS near AND left45 IS medium" in out and "THEN straight" in out
 

@@ -225,7 +225,7 @@ def fewer_generations(arms: dict[str, ArmFigures]) -> Verdict:
 
 def adequate_at_start(arms: dict[str, ArmFigures]) -> Verdict:
     runs = arms["pitt1"].runs
-    k = sum(r.generations_to_adequate == 1 for r in runs)
+    k = sum(r.generations_to_adequate == 1 for r in runs)  # a count: 1 is adequate at generation 0
     return share_at_least(k, len(runs), 0.25), share(k, len(runs))
 
 

@@ -48,7 +48,9 @@ class RunSummary:
     run: str
     seed: int
     generation_best: tuple[float, ...]  # each generation's best D (m)
-    generations_to_adequate: float = math.inf  # inf: never
+    generations_to_adequate: float = math.inf
+    """A count, not a generation number: generations run up to and including the first adequate one
+    (adequate at generation 0 = 1); inf: never."""
     trials_to_adequate: float = math.inf
     best_ever_distance: float = 0.0
     best_ever_survival: float = 0.0  # s

@@ -10,6 +10,7 @@ import time
 from coordinator.evaluation import routing
 from coordinator.evaluation.launch import add_pool_arguments
 from shared import zenoh_config
+from worker.serve import MAX_QUEUED
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--jobs",
         type=int,
         metavar="K",
-        help="runs in flight at once (default: 1 in-process, else 4 per worker, at most 8)",
+        help=f"runs in flight at once (default: 1 in-process, else 4 per worker, at most {MAX_QUEUED}, a "
+        "worker's default queue)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines; only the summary")
     add_pool_arguments(p)
@@ -47,7 +49,6 @@ def _default_jobs(args: argparse.Namespace, pool) -> int:
     a worker's queue (MAX_QUEUED): each run keeps one query at every worker, and a worker answers
     queries beyond its queue "busy", which makes a run give the worker up."""
     from shared.protocol import alive_pattern
-    from worker.serve import MAX_QUEUED
 
     if args.jobs:
         return args.jobs
@@ -67,7 +68,6 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.runs.experiment import Experiment, budget, run_all
     from coordinator.runs.experiment_progress import ExperimentProgress
     from coordinator.runs.session import record_network, restore_network, stop_on_signals
-    from worker.serve import MAX_QUEUED
 
     _check_flags(
         args,
