@@ -19,6 +19,7 @@ from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
 from coordinator.evaluation.launch import add_pool_arguments, add_router_arguments
+from coordinator.flags import check_flags as _check_flags
 from coordinator.runs import experiment_cli
 from shared import zenoh_config
 from shared.maze import Maze
@@ -427,24 +428,6 @@ def _finished(config, engine, totals: dict) -> str | None:
     if s.target_fitness is not None and totals["best_fitness"] >= s.target_fitness:
         return f"reached its target fitness {s.target_fitness:g} m"
     return None
-
-
-def _check_flags(
-    args: argparse.Namespace,
-    positive: tuple[str, ...] = (),
-    non_negative: tuple[str, ...] = (),
-    fractions: tuple[str, ...] = (),
-):
-    """Numeric flags out of range fail before any work, naming the flag."""
-    for name in fractions:
-        value = getattr(args, name)
-        if not 0 <= value <= 1:
-            raise ValueError(f"--{name.replace('_', '-')} must lie in [0, 1], got {value}")
-    for name in positive + non_negative:
-        value = getattr(args, name, None)
-        if value is not None and (value <= 0 if name in positive else value < 0):
-            kind = "positive" if name in positive else "zero or more"
-            raise ValueError(f"--{name.replace('_', '-')} must be {kind}, got {value}")
 
 
 def cmd_worker(args: argparse.Namespace) -> int:

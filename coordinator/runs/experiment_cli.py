@@ -9,6 +9,7 @@ import time
 
 from coordinator.evaluation import routing
 from coordinator.evaluation.launch import add_pool_arguments
+from coordinator.flags import check_flags
 from shared import zenoh_config
 from worker.serve import MAX_QUEUED
 
@@ -61,7 +62,6 @@ def _default_jobs(args: argparse.Namespace, pool) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from coordinator.cli import _check_flags
     from coordinator.evaluation.evaluate import InProcessEvaluator
     from coordinator.runs import experiment_spec
     from coordinator.runs.evolve import StopFlag, trial_spec
@@ -69,7 +69,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from coordinator.runs.experiment_progress import ExperimentProgress
     from coordinator.runs.session import record_network, restore_network, stop_on_signals
 
-    _check_flags(
+    check_flags(
         args,
         positive=("workers", "batch_size", "timeout", "sim_timeout", "robot_timeout", "jobs"),
         non_negative=("wait_workers", "wait_router"),
