@@ -20,6 +20,7 @@ from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
 from coordinator.evaluation.launch import add_pool_arguments, add_router_arguments
 from coordinator.flags import check_flags as _check_flags
+from coordinator.flags import pool_options, timeouts_from
 from coordinator.runs import experiment_cli
 from shared import zenoh_config
 from shared.maze import Maze
@@ -201,7 +202,7 @@ def _make_evaluator(
     from coordinator.evaluation.launch import start_zenoh_evaluator
 
     return start_zenoh_evaluator(
-        args,
+        pool_options(args),
         spec,
         lambda: stop.requested,
         say,
@@ -333,7 +334,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                                 s.validate_on,
                                 s.validate_every,
                                 args.timeout,
-                                routing.timeouts_from(args),
+                                timeouts_from(args),
                                 lambda: stop.requested,
                                 progress.say,
                                 run_id,

@@ -22,6 +22,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import msgpack
 import zenoh
@@ -181,29 +182,47 @@ def add_pool_arguments(p: argparse.ArgumentParser) -> None:
     zenoh_config.add_arguments(p)
 
 
+@dataclass(frozen=True)
+class PoolOptions:
+    """Where a pool's trials run and how it waits for them: :func:`add_pool_arguments`' flags, typed
+    (``coordinator.flags.pool_options`` builds them). ``network``: the zenoh network the flags name,
+    None for local workers on a private socket; ``timeouts``: per worker kind, s (a kind left out
+    takes its default)."""
+
+    network: zenoh.Config | None = None
+    namespace: str = DEFAULT_NAMESPACE
+    workers: int | None = None
+    wait_workers: float | None = None
+    wait_router: float = 5.0
+    batch_size: int | None = None
+    timeout: float | None = None
+    timeouts: dict[str, float] = field(default_factory=dict)
+    verify_share: float = VERIFY_SHARE
+
+
 class WorkerPool:
-    """A zenoh session and, without zenoh flags, its embedded local workers; evaluators share it.
+    """A zenoh session and, without a network named, its embedded local workers; evaluators share it.
 
     Several runs in flight at once (``animat experiment``) each take an evaluator
     of their own on the one session: every evaluator sees every worker.
     """
 
-    def __init__(self, args: argparse.Namespace, stop, say) -> None:
-        self.args = args
+    def __init__(self, options: PoolOptions, stop, say) -> None:
+        self.options = options
         self.stop = stop
         self.say = say
         self.processes: list[subprocess.Popen] = []
         self.waiting = None
         self.private_dir = None
-        if zenoh_config.uses_network(args):
-            config = zenoh_config.config_from_args(args)
+        if options.network is not None:
+            config = options.network
         else:
             endpoint, self.private_dir = private_endpoint()
             config = zenoh_config.build_config("peer", listen=[endpoint])
         try:
             self.session = zenoh_config.open_session(
                 config,
-                wait=args.wait_router,
+                wait=options.wait_router,
                 what="coordinator",
                 stop=stop,
                 longer="--wait-router S waits longer",
@@ -213,9 +232,9 @@ class WorkerPool:
             raise
         self.reachable = zenoh_config.reachable_at(config)
         """Where another process on this host joins the pool's network (``animat monitor RUN``)."""
-        if not zenoh_config.uses_network(args):
-            n = args.workers or os.cpu_count() or 1
-            self.processes = start_local_workers(n, endpoint, args.namespace)
+        if options.network is None:
+            n = options.workers or os.cpu_count() or 1
+            self.processes = start_local_workers(n, endpoint, options.namespace)
             say(f"started {n} local worker processes on {endpoint}")
             self.waiting = (
                 "waiting for the local workers to start (a machine's first run compiles the simulator)"
@@ -240,23 +259,23 @@ class WorkerPool:
         """An evaluator of ``spec``'s trials on this pool's workers of kind ``evaluate_on`` (sim, robot,
         or any), with at most ``max_inflight`` queries at each worker; closing it leaves the pool open.
         options: more keyword arguments of :class:`ZenohEvaluator` (quarantine records)."""
-        args = self.args
+        o = self.options
         return ZenohEvaluator(
             self.session,
             spec,
-            args.namespace,
+            o.namespace,
             max_inflight=max_inflight,
-            batch_size=args.batch_size,
-            timeout=args.timeout,
-            wait_workers=args.wait_workers,
+            batch_size=o.batch_size,
+            timeout=o.timeout,
+            wait_workers=o.wait_workers,
             stop=self.stopped,
             say=self.say,
             on_close=on_close,
             waiting=self.waiting,
             kinds=routing.kinds_for(evaluate_on),
-            timeouts=routing.timeouts_from(args),
-            verify_share=args.verify_share,
-            trust_workers=not zenoh_config.uses_network(args),  # its own local workers, on its own network
+            timeouts=o.timeouts,
+            verify_share=o.verify_share,
+            trust_workers=o.network is None,  # its own local workers, on its own network
             **options,
         )
 
@@ -271,7 +290,7 @@ class WorkerPool:
 
 
 def start_zenoh_evaluator(
-    args: argparse.Namespace,
+    pool_options: PoolOptions,
     spec: TrialSpec,
     stop,
     say,
@@ -279,13 +298,13 @@ def start_zenoh_evaluator(
     reachable=None,
     **options,
 ) -> ZenohEvaluator:
-    """The run's zenoh evaluator: embedded local workers unless zenoh flags name a network.
+    """The run's zenoh evaluator: embedded local workers unless ``pool_options`` name a network.
 
     It sends work only to workers of the kind ``evaluate_on`` (sim, robot, or any).
     ``reachable``, if given, is called with :func:`shared.zenoh_config.reachable_at` once the
     session is open. options: more keyword arguments of :class:`ZenohEvaluator`.
     """
-    pool = WorkerPool(args, stop, say)
+    pool = WorkerPool(pool_options, stop, say)
     if reachable is not None:
         reachable(pool.reachable)
     return pool.evaluator(spec, evaluate_on, on_close=pool.close, **options)

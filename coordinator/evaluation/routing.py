@@ -25,12 +25,6 @@ def kinds_for(evaluate_on: str) -> frozenset[str] | None:
     return None if evaluate_on == "any" else frozenset({evaluate_on})
 
 
-def timeouts_from(args: argparse.Namespace) -> dict[str, float]:
-    """Per-kind query timeouts given on the command line (s); a kind left out takes its default."""
-    given = {"sim": args.sim_timeout, "robot": args.robot_timeout}
-    return {kind: seconds for kind, seconds in given.items() if seconds is not None}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags for worker kinds and per-kind timeouts (``animat evolve``, ``animat experiment``)."""
     g = parser.add_argument_group("worker kinds (docs/robot.md)")

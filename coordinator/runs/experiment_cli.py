@@ -6,10 +6,11 @@ import argparse
 import signal
 import sys
 import time
+from collections.abc import Callable
 
 from coordinator.evaluation import routing
 from coordinator.evaluation.launch import add_pool_arguments
-from coordinator.flags import check_flags
+from coordinator.flags import check_flags, pool_options
 from shared import zenoh_config
 from worker.serve import MAX_QUEUED
 
@@ -108,7 +109,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                 else:
                     from coordinator.evaluation.launch import WorkerPool
 
-                    pool = WorkerPool(args, lambda: stop.requested, _once(progress.say))
+                    pool = WorkerPool(pool_options(args), lambda: stop.requested, _once(progress.say))
 
                     def make_evaluator(config, run, quarantine):
                         return pool.evaluator(
@@ -127,7 +128,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                         f"warning: --jobs {jobs} keeps more queries at each worker than its default queue of "
                         f"{MAX_QUEUED}: start the workers with --max-queued {jobs} or more"
                     )
-                hooks = _Hooks(exp, progress, pool, args.namespace)
+                hooks = _Hooks(exp, progress, pool, args.namespace, lambda run: run_id(exp, run, args))
                 ends = run_all(
                     exp,
                     make_evaluator,
@@ -204,8 +205,9 @@ class _Hooks:
     """The progress display and, on zenoh, each run's :class:`RunPublisher` (so ``animat monitor``
     follows an experiment's runs, as ``EXPERIMENT.ARM-seedS``)."""
 
-    def __init__(self, exp, progress, pool, namespace: str) -> None:
+    def __init__(self, exp, progress, pool, namespace: str, run_id: Callable[[str], str]) -> None:
         self.exp, self.progress, self.pool, self.namespace = exp, progress, pool, namespace
+        self.run_id = run_id
         self.publishers: dict = {}
 
     def start(self, run: str, arm: str, quarantine) -> None:
@@ -218,7 +220,7 @@ class _Hooks:
         publisher = RunPublisher(
             self.pool.session,
             self.namespace,
-            run_id(self.exp, run, self.pool.args),
+            self.run_id(run),
             about(self.exp.arms[arm].config(0)),
         )
         quarantine.publish_to(publisher)
