@@ -120,13 +120,18 @@ def test_bad_spec_fails_before_any_work(tmp_path):
 
 def test_builtin_specs_hold_the_papers_arms():
     paper = experiment_spec.load("paper")
-    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 9
+    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 12
     limits = {a.name: a.config(1).run.generations for a in paper.arms}
     assert limits["pitt1-corridor"] == 50 and limits["mich1-warehouse-closed"] == 200
     credits = {a.name: a.config(1).engine.credit for a in paper.arms if a.name.startswith("mich1")}
     assert sorted(credits.values()) == ["paper"] * 3 + ["zcs"] * 3
     assert credits["mich1-paper-credit-warehouse-closed"] == "paper" and credits["mich1-corridor"] == "zcs"
     assert paper.arm("mich1-warehouse-open").config(3).run.start == "open"
+    for maze in ("corridor", "warehouse-open", "warehouse-closed"):  # random search on Pitt1's budget
+        pitt1, random = (paper.arm(f"{alg}-{maze}").config(1) for alg in ("pitt1", "random"))
+        assert pitt1.run.generations * pitt1.engine.trials_per_generation == 2000
+        assert random.run.generations * random.engine.trials_per_generation == 2000
+        assert (f"pitt1-{maze}", f"random-{maze}") in paper.compare
     params = experiment_spec.load("paper-params")
     engines = {a.name: a.config(1).engine for a in params.arms}
     assert sorted(e.population for n, e in engines.items() if n.startswith("pitt1-p")) == [10, 40, 200]
