@@ -14,10 +14,13 @@ from typing import NoReturn
 import numpy as np
 
 from coordinator.engines.mich1 import CREDITS
+from coordinator.engines.registry import DEFAULT_ENGINE, ENGINES
 from coordinator.evaluation import routing
 from coordinator.evaluation.dispatch import EvaluationError
 from coordinator.evaluation.evaluate import Interrupted
 from coordinator.evaluation.launch import add_pool_arguments, add_router_arguments
+from coordinator.flags import check_flags as _check_flags
+from coordinator.flags import pool_options, timeouts_from
 from coordinator.runs import experiment_cli
 from shared import zenoh_config
 from shared.maze import Maze
@@ -190,7 +193,7 @@ def cmd_maze_show(args: argparse.Namespace) -> int:
 
 
 def _make_evaluator(
-    args: argparse.Namespace, spec, stop, say, warn, run_dir, on_quarantine, evaluate_on="sim", reachable=None
+    args: argparse.Namespace, spec, stop, say, warn, run_dir, quarantine, evaluate_on="sim", reachable=None
 ):
     if args.in_process:
         from coordinator.evaluation.evaluate import InProcessEvaluator
@@ -199,21 +202,22 @@ def _make_evaluator(
     from coordinator.evaluation.launch import start_zenoh_evaluator
 
     return start_zenoh_evaluator(
-        args,
+        pool_options(args),
         spec,
         lambda: stop.requested,
         say,
         evaluate_on,
         reachable,
         warn=warn,
-        quarantined=run_dir.quarantined(),
-        on_quarantine=on_quarantine,
+        quarantined=quarantine.known(),
+        on_quarantine=quarantine,
         run_id=run_id_for(run_dir.path.name, zenoh_config.run_owner(args)),
     )
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
     from coordinator.runs import config as run_config
+    from coordinator.runs import session as run_session
     from coordinator.runs.evolve import StopFlag, evolve, open_run, trial_spec
     from coordinator.runs.progress import GenerationProgress
     from coordinator.runs.rundir import RunDirectory
@@ -233,16 +237,17 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         fractions=("verify_share",),
         non_negative=("wait_workers", "wait_router", "seed", "validate_wait"),
     )
-    network = zenoh_config.uses_network(args)
     if args.resume:
         run_dir = RunDirectory(args.resume)
         _refuse_new_run_flags(args, run_config.from_dict(run_dir.config()))
         config, engine, totals = open_run(run_dir, None, generations=args.generations)
-        routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
         done = _finished(config, engine, totals)
         if done:
             print(f"{run_dir.path}: {done}; nothing to resume", file=sys.stderr)
             return 0
+        run_session.restore_network(run_dir.path, args, lambda message: print(message, file=sys.stderr))
+        network = zenoh_config.uses_network(args)
+        routing.check_reachable(config.run.evaluate_on, args.in_process, network, config.run.validate_on)
     else:
         overrides = {
             "algorithm": args.algorithm,
@@ -260,7 +265,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if args.credit:
             config = run_config.with_credit(config, args.credit)
         s = config.run
-        routing.check_reachable(s.evaluate_on, args.in_process, network, s.validate_on)
+        routing.check_reachable(
+            s.evaluate_on, args.in_process, zenoh_config.uses_network(args), s.validate_on
+        )
         start = s.start or config.maze.default_start
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run_dir = RunDirectory(
@@ -271,105 +278,90 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     s = config.run
     start = s.start or config.maze.default_start
     first_generation = engine.generation if engine is not None else 0
-    stop = StopFlag()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop.signal = signum
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     evaluator = publisher = validator = None
     endpoints: list[str] = []
-    try:
-        with GenerationProgress(s.generations, first_generation, args.quiet, args.json) as progress:
+    quarantine = run_session.Quarantine(run_dir, lambda: engine.generation)
+    with run_session.stop_on_signals(StopFlag()) as stop:
+        try:
+            with GenerationProgress(s.generations, first_generation, args.quiet, args.json) as progress:
 
-            def on_generation(record: dict) -> None:
-                progress(record)
-                if publisher is not None:
-                    publisher.record(record)
-                if validator is not None:
-                    validator.after_generation(record["generation"])
+                def on_generation(record: dict) -> None:
+                    progress(record)
+                    if publisher is not None:
+                        publisher.record(record)
+                    if validator is not None:
+                        validator.after_generation(record["generation"])
 
-            def on_quarantine(worker: str, reason: str) -> None:
-                run_dir.append_quarantine(worker, reason, engine.generation)
-                if publisher is not None:
-                    publisher.quarantined[worker] = reason
-
-            try:
-                # the session first: a network that cannot be reached leaves no run directory behind
-                evaluator = _make_evaluator(
-                    args,
-                    trial_spec(config),
-                    stop,
-                    progress.say,
-                    progress.warn,
-                    run_dir,
-                    on_quarantine,
-                    s.evaluate_on,
-                    endpoints.extend,
-                )
-                if engine is None:
-                    config, engine, totals = open_run(run_dir, config)
-                progress.say(
-                    f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
-                    f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
-                )
-                if hasattr(evaluator, "session"):
-                    from coordinator.evaluation.publish import RunPublisher
-
-                    about = {
-                        "algorithm": s.algorithm,
-                        "maze": config.maze.name,
-                        "start": start,
-                        "generations": s.generations,
-                    }
-                    run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
-                    publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
-                    tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
-                    run_dir.write_endpoint(
-                        {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
+                try:
+                    # the session first: a network that cannot be reached leaves no run directory behind
+                    evaluator = _make_evaluator(
+                        args,
+                        trial_spec(config),
+                        stop,
+                        progress.say,
+                        progress.warn,
+                        run_dir,
+                        quarantine,
+                        s.evaluate_on,
+                        endpoints.extend,
                     )
-                    publisher.quarantined.update(run_dir.quarantined())
-                    if s.validate_on is not None:
-                        from coordinator.evaluation.validate import start_validator
+                    if engine is None:
+                        config, engine, totals = open_run(run_dir, config)
+                        run_session.record_network(run_dir.path, args)
+                    progress.say(
+                        f"{s.algorithm} on {config.maze.name}/{start}, seed {s.seed}: generations "
+                        f"{engine.generation}..{s.generations - 1}, run directory {run_dir.path}"
+                    )
+                    if hasattr(evaluator, "session"):
+                        from coordinator.evaluation.publish import RunPublisher
 
-                        validator = start_validator(
-                            evaluator.session,
-                            args.namespace,
-                            trial_spec(config),
-                            run_dir,
-                            s.validate_on,
-                            s.validate_every,
-                            args.timeout,
-                            routing.timeouts_from(args),
-                            lambda: stop.requested,
-                            progress.say,
-                            run_id,
+                        run_id = run_id_for(run_dir.path.name, zenoh_config.run_owner(args))
+                        about = run_session.about(config)
+                        publisher = RunPublisher(evaluator.session, args.namespace, run_id, about)
+                        tls = {"tls": str(Path(args.tls).resolve())} if args.tls else {}  # its owner's bundle
+                        run_dir.write_endpoint(
+                            {"connect": endpoints, "namespace": args.namespace, "run": run_id, **tls}
                         )
-                outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
-                if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
-                    validator.after_generation(engine.generation - 1, last=True)
-            except (Interrupted, zenoh_config.Stopped):
-                outcome = None
-            except EvaluationError as exc:
+                        quarantine.publish_to(publisher)
+                        if s.validate_on is not None:
+                            from coordinator.evaluation.validate import start_validator
+
+                            validator = start_validator(
+                                evaluator.session,
+                                args.namespace,
+                                trial_spec(config),
+                                run_dir,
+                                s.validate_on,
+                                s.validate_every,
+                                args.timeout,
+                                timeouts_from(args),
+                                lambda: stop.requested,
+                                progress.say,
+                                run_id,
+                            )
+                    outcome = evolve(run_dir, config, engine, totals, evaluator, stop, on_generation)
+                    if validator is not None and outcome.reason != "stopped" and engine.generation > 0:
+                        validator.after_generation(engine.generation - 1, last=True)
+                except (Interrupted, zenoh_config.Stopped):
+                    outcome = None
+                except EvaluationError as exc:
+                    if publisher is not None:
+                        publisher.status("failed", error=str(exc))
+                    raise
                 if publisher is not None:
-                    publisher.status("failed", error=str(exc))
-                raise
-            if publisher is not None:
-                stopped = outcome is None or outcome.reason == "stopped"
-                publisher.status("stopped" if stopped else "finished", generation=engine.generation)
+                    stopped = outcome is None or outcome.reason == "stopped"
+                    publisher.status("stopped" if stopped else "finished", generation=engine.generation)
+                if validator is not None:
+                    finished = outcome is not None and outcome.reason != "stopped"
+                    validator.close(args.validate_wait if finished else 0.0, lambda: stop.requested)
+        finally:
             if validator is not None:
-                finished = outcome is not None and outcome.reason != "stopped"
-                validator.close(args.validate_wait if finished else 0.0, lambda: stop.requested)
-    finally:
-        if validator is not None:
-            validator.close(0.0)
-        if publisher is not None:
-            run_dir.clear_endpoint()
-            publisher.close()
-        if evaluator is not None:
-            evaluator.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+                validator.close(0.0)
+            if publisher is not None:
+                run_dir.clear_endpoint()
+                publisher.close()
+            if evaluator is not None:
+                evaluator.close()
     if outcome is None or outcome.reason == "stopped":
         code = 128 + (stop.signal or signal.SIGINT)
         if engine is None:
@@ -382,16 +374,15 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return code
-    why = {"generations": "generation limit", "adequate": "adequate rule set", "target": "target fitness"}
     first = totals["first_adequate"]
     adequate = (
         f"first adequate at generation {first} ({run_dir.path / 'adequate.json'})"
         if first is not None
         else "no adequate rule set"
     )
-    n = outcome.generation
+    n, why = outcome.generation, run_session.STOP_REASONS[outcome.reason]
     print(
-        f"{s.algorithm} {config.maze.name}/{start}: stopped by the {why[outcome.reason]} after {n} "
+        f"{s.algorithm} {config.maze.name}/{start}: stopped by the {why} after {n} "
         f"generation{'s' * (n != 1)}, {totals['evaluations']} evaluations, {totals['elapsed']:.1f} s; "
         f"best fitness {outcome.best_fitness:.3f} m ({run_dir.path / 'best.json'}); {adequate}",
         file=sys.stderr if args.json else sys.stdout,
@@ -438,24 +429,6 @@ def _finished(config, engine, totals: dict) -> str | None:
     if s.target_fitness is not None and totals["best_fitness"] >= s.target_fitness:
         return f"reached its target fitness {s.target_fitness:g} m"
     return None
-
-
-def _check_flags(
-    args: argparse.Namespace,
-    positive: tuple[str, ...] = (),
-    non_negative: tuple[str, ...] = (),
-    fractions: tuple[str, ...] = (),
-):
-    """Numeric flags out of range fail before any work, naming the flag."""
-    for name in fractions:
-        value = getattr(args, name)
-        if not 0 <= value <= 1:
-            raise ValueError(f"--{name.replace('_', '-')} must lie in [0, 1], got {value}")
-    for name in positive + non_negative:
-        value = getattr(args, name, None)
-        if value is not None and (value <= 0 if name in positive else value < 0):
-            kind = "positive" if name in positive else "zero or more"
-            raise ValueError(f"--{name.replace('_', '-')} must be {kind}, got {value}")
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
@@ -548,14 +521,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="also draw the trajectory to this image file")
     p.set_defaults(func=cmd_trial)
 
-    p = sub.add_parser("evolve", help="evolve a rule base with Pitt1 or Mich1")
-    p.add_argument("--algorithm", choices=("pitt1", "mich1"), help="learning architecture (default pitt1)")
+    p = sub.add_parser("evolve", help=f"evolve a rule base ({', '.join(ENGINES)})")
+    p.add_argument(
+        "--algorithm",
+        choices=ENGINES,
+        help=f"learning architecture (default {DEFAULT_ENGINE}): "
+        + "; ".join(f"{name}, {e.summary}" for name, e in ENGINES.items()),
+    )
     p.add_argument("--maze", help=f"built-in maze name or maze JSON file (default {DEFAULT_MAZE})")
     p.add_argument("--start", help="named start (default: the maze's first)")
-    p.add_argument("--generations", type=int, help="generation limit (default 50 for pitt1, 200 for mich1)")
+    limits = ", ".join(f"{e.generations} for {name}" for name, e in ENGINES.items())
+    p.add_argument("--generations", type=int, help=f"generation limit (default {limits})")
     p.add_argument("--seed", type=int, help="the run's seed (default 0)")
     p.add_argument("--config", help="TOML config file (docs/config.md); flags override its [run] keys")
-    p.add_argument("--out", help="run directory (default runs/ALGORITHM-MAZE-seedS-TIME)")
+    p.add_argument(
+        "--out",
+        help="run directory (default runs/ALGORITHM-MAZE-START-seedS-YYYYmmdd-HHMMSS, the start time)",
+    )
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument(
         "--credit",

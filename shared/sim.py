@@ -1,4 +1,4 @@
-"""The simulated robot and its trials (paper §2.1 and §5; SPEC.md).
+"""The simulated robot and its trials (paper §2.1 and §5; docs/model.md).
 
 The trial contract, honoured by the simulated worker, the real-robot worker
 and the tests: a rule set (R, 6), a maze, a start and a seed give a
@@ -25,7 +25,8 @@ from shared.maze import MAX_RANGE, SENSOR_ANGLES, Maze
 from shared.rules import N_SENSORS, validate_rule_sets
 
 MAX_STEPS = 2000
-"""Steps in a full trial: 200 s of simulated time at dt = 0.1 s."""
+"""Steps in a full trial by default (``[trial] max_steps``): 200 s of simulated time at dt = 0.1 s.
+Not ``shared.protocol.MAX_REQUEST_STEPS``, the most a request may ask for."""
 CHUNK_WORK = 2 * 10**6
 """Rule evaluations plus ray-box tests per kernel call between checks for abandoning (~0.01 s)."""
 
@@ -127,13 +128,13 @@ def sensor_normal(seed: object, step: object, sensor: object) -> np.ndarray:
 
 
 ADEQUATE_FRACTION = 0.4
-"""An adequate trial reaches at least this fraction of the maze's diagonal (SPEC.md)."""
+"""An adequate trial reaches at least this fraction of the maze's diagonal (docs/model.md)."""
 
 
 def is_adequate(
     result: TrialResult, maze: Maze, max_steps: int = MAX_STEPS, fraction: float = ADEQUATE_FRACTION
 ) -> bool:
-    """SPEC.md: no collision in the full trial and D >= fraction × the maze's diagonal."""
+    """Adequate (docs/model.md): no collision in the full trial and D >= fraction × the maze's diagonal."""
     return not result.collided and result.steps >= max_steps and result.distance >= fraction * maze.diagonal
 
 

@@ -15,11 +15,14 @@ import msgpack
 import numpy as np
 import pytest
 
+from coordinator.cli import build_parser
+from coordinator.engines.registry import ENGINES
 from coordinator.evaluation.evaluate import InProcessEvaluator
 from coordinator.evaluation.launch import free_loopback_port
 from coordinator.runs.config import RunConfig, RunSettings, from_dict, load
 from coordinator.runs.evolve import evolve, open_run, trial_spec
 from coordinator.runs.rundir import RunDirectory
+from coordinator.runs.session import record_network, restore_network
 from tests.helpers import animat, fitness_columns, spawn
 
 
@@ -272,6 +275,28 @@ def test_a_resumed_mich1_run_equals_an_unstopped_one(tmp_path, credit):
     assert a == b and len(a["strength"]) == 200
 
 
+@pytest.mark.parametrize("name", ENGINES)
+def test_every_engine_runs_and_resumes_identically_in_process(tmp_path, name):
+    small = {k: 6 for k in ("population", "rules") if k in ENGINES[name].settings}
+    doc = {
+        "run": {"algorithm": name, "seed": 5},
+        name: {**small, **({"parents": 2} if name == "mich1" else {})},
+    }
+
+    def run(where, generations, resume=False):
+        run_dir = RunDirectory(tmp_path / where)
+        fresh = None if resume else from_dict(doc, {"generations": generations})
+        config, engine, totals = open_run(run_dir, fresh, generations=generations if resume else None)
+        evolve(run_dir, config, engine, totals, InProcessEvaluator(trial_spec(config)))
+        return run_dir
+
+    whole = run("whole", 2)
+    run("cut", 1)
+    cut = run("cut", 2, resume=True)
+    assert fitness_columns(cut.path) == fitness_columns(whole.path) and len(fitness_columns(cut.path)) == 2
+    assert whole.read_checkpoint()["engine"] == cut.read_checkpoint()["engine"]
+
+
 @pytest.mark.slow
 def test_mich1_improves_its_best_fitness_over_30_generations():
     from coordinator.engines.operators import trial_seeds
@@ -326,9 +351,9 @@ def test_documented_example_config_is_every_default():
     assert block in example  # config.md shows the file's text
     assert load(docs / "example.toml").to_dict() == RunConfig().to_dict()
     shown = tomllib.loads(block)
-    mich1 = from_dict({"run": {"algorithm": "mich1"}}).to_dict()["mich1"]
-    defaults = {**RunConfig().to_dict(), "mich1": mich1}
-    for section in ("pitt1", "mich1", "robot", "fuzzy", "trial"):
+    engines = {name: from_dict({"run": {"algorithm": name}}).to_dict()[name] for name in ENGINES}
+    defaults = {**RunConfig().to_dict(), **engines}
+    for section in (*ENGINES, "robot", "fuzzy", "trial"):
         assert set(shown[section]) == set(defaults[section]), section  # every key, none left out
     unset = {k for k, v in defaults["run"].items() if v is None} | {"generations"}  # by algorithm: commented
     assert set(shown["run"]) == set(defaults["run"]) - unset
@@ -459,3 +484,20 @@ def test_resume_refuses_flags_that_define_another_run_and_a_finished_run_starts_
     ]
     animat("evolve", "--resume", run, "--generations", 3, "--in-process", "--quiet")
     assert [c[0] for c in fitness_columns(run)] == [0, 1, 2]
+
+
+def test_a_resume_given_network_flags_uses_them_over_the_recorded_network_and_says_so(tmp_path):
+    started = build_parser().parse_args(["evolve", "--connect", "tcp/10.0.0.1:7447", "--namespace", "lab"])
+    record_network(tmp_path, started)
+    said: list[str] = []
+    bare = build_parser().parse_args(["evolve", "--resume", str(tmp_path)])
+    restore_network(tmp_path, bare, said.append)
+    assert (bare.connect, bare.namespace) == (["tcp/10.0.0.1:7447"], "lab")
+    other = build_parser().parse_args(["evolve", "--resume", str(tmp_path), "--connect", "tcp/10.0.0.2:7447"])
+    restore_network(tmp_path, other, said.append)
+    assert (other.connect, other.namespace) == (["tcp/10.0.0.2:7447"], "animat")
+    assert said == [
+        f"animat: resuming on the network {tmp_path} recorded: --connect tcp/10.0.0.1:7447 --namespace lab",
+        f"animat: resuming on the network the flags name, not the one {tmp_path} recorded "
+        "(--connect tcp/10.0.0.1:7447 --namespace lab)",
+    ]

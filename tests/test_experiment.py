@@ -16,6 +16,7 @@ from coordinator.results.report import small_sample_warnings
 from coordinator.results.stats import proportion_ci, quantiles
 from coordinator.results.summary import ArmFigures, RunSummary
 from coordinator.runs import experiment_spec
+from tests.conftest import wait_for_workers
 from tests.helpers import animat, rest_of_output, spawn
 
 TIMING = {"wall_time", "elapsed"}
@@ -119,18 +120,66 @@ def test_bad_spec_fails_before_any_work(tmp_path):
 
 def test_builtin_specs_hold_the_papers_arms():
     paper = experiment_spec.load("paper")
-    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 9
+    assert paper.seeds == tuple(range(1, 21)) and len(paper.arms) == 12
     limits = {a.name: a.config(1).run.generations for a in paper.arms}
     assert limits["pitt1-corridor"] == 50 and limits["mich1-warehouse-closed"] == 200
     credits = {a.name: a.config(1).engine.credit for a in paper.arms if a.name.startswith("mich1")}
     assert sorted(credits.values()) == ["paper"] * 3 + ["zcs"] * 3
     assert credits["mich1-paper-credit-warehouse-closed"] == "paper" and credits["mich1-corridor"] == "zcs"
     assert paper.arm("mich1-warehouse-open").config(3).run.start == "open"
+    for maze in ("corridor", "warehouse-open", "warehouse-closed"):  # random search on Pitt1's budget
+        pitt1, random = (paper.arm(f"{alg}-{maze}").config(1) for alg in ("pitt1", "random"))
+        assert pitt1.run.generations * pitt1.engine.trials_per_generation == 2000
+        assert random.run.generations * random.engine.trials_per_generation == 2000
+        assert (f"pitt1-{maze}", f"random-{maze}") in paper.compare
     params = experiment_spec.load("paper-params")
     engines = {a.name: a.config(1).engine for a in params.arms}
     assert sorted(e.population for n, e in engines.items() if n.startswith("pitt1-p")) == [10, 40, 200]
     assert engines["mich1-parents-25"].parents == 25 and engines["mich1-rules-400"].rules == 400
     assert {a.config(1).maze.name for a in params.arms} == {"warehouse"}
+
+
+def test_an_arm_that_validates_on_a_robot_is_refused_in_one_line_before_any_work(tmp_path):
+    spec = write_spec(
+        tmp_path, "seeds = 2\n[[arm]]\nname = 'a'\n[arm.config]\nrun = { validate_on = 'robot' }\n"
+    )
+    proc = animat("experiment", spec, "--in-process", "--out", tmp_path / "x", check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("animat: error: arm a: run.validate_on: an experiment does not validate")
+    assert proc.stderr.count("\n") == 1 and not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_an_experiment_quarantines_a_liar_and_resumed_on_its_network_gives_it_no_more_work(
+    tmp_path, router, namespace, workers, session, rogues
+):
+    spec = write_spec(
+        tmp_path,
+        "seeds = [1]\n[[arm]]\nname = 'p'\nalgorithm = 'pitt1'\nmaze = 'corridor'\ngenerations = 8\n"
+        "[arm.config]\npitt1 = { population = 6, rules = 20 }\n",
+    )
+    workers(1)
+    rogues("liar", "lie")
+    wait_for_workers(session, namespace, 2)
+    out, run = tmp_path / "e", tmp_path / "e/runs/p-seed1"
+    proc = spawn("experiment", spec, "--connect", router, "--namespace", namespace, "--out", out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (run / "quarantine.jsonl").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = rest_of_output(proc, 60)
+    assert proc.returncode == 130, err
+    (liar,) = [json.loads(line) for line in (run / "quarantine.jsonl").open()]
+    assert liar["worker"] == "liar"
+    stopped_at = len((run / "generations.jsonl").read_text().splitlines())
+    resumed = animat("experiment", "--resume", out)  # no network flags: the recorded network
+    assert (
+        f"resuming on the network {out} recorded: --connect {router} --namespace {namespace}"
+        in resumed.stderr
+    )
+    assert len((run / "quarantine.jsonl").read_text().splitlines()) == 1  # not given work, not caught again
+    records = [json.loads(line) for line in (run / "generations.jsonl").open()]
+    assert len(records) == 8 and all("liar" not in r["evaluated_by"] for r in records[stopped_at:])
 
 
 @pytest.mark.slow  # multi-process (the quick loop has none)
@@ -146,6 +195,17 @@ def test_each_run_is_the_run_animat_evolve_makes(tmp_path):
     mine, theirs = run_files(tmp_path / "exp/runs/mich1-corridor-seed2"), run_files(tmp_path / "evolve")
     assert mine.keys() == theirs.keys() and "checkpoint.msgpack" in mine
     assert mine == theirs
+
+
+@pytest.mark.slow  # learning runs
+def test_a_random_search_arm_has_pitt1s_budget_and_is_compared_with_it(tmp_path):
+    random_arm = SMALL.split("[[arm]]")[1].replace("pitt1", "random")
+    text = SMALL.split('[[arm]]\nname = "mich1')[0] + "[[arm]]" + random_arm
+    animat("experiment", write_spec(tmp_path, text), "--in-process", "--out", tmp_path / "exp")
+    doc = report(tmp_path / "exp")
+    a, b = doc["arms"]["pitt1-corridor"], doc["arms"]["random-corridor"]
+    assert (b["algorithm"], b["runs"], b["trial_budget"]) == ("random", 2, a["trial_budget"])
+    assert [(c["a"], c["b"]) for c in doc["comparisons"]] == [("pitt1-corridor", "random-corridor")]
 
 
 @pytest.mark.slow  # multi-process (the quick loop has none)
@@ -276,7 +336,7 @@ def test_paper_claims_are_judged_on_real_runs_for_both_mich1_credits(tmp_path):
         .replace('algorithm = "mich1"\n', 'algorithm = "mich1"\ngenerations = 46\n')
     )
     exp = Experiment.create(tmp_path / "exp", experiment_spec.parse(small, "paper.toml"))
-    run_all(exp, lambda c, run: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
+    run_all(exp, lambda c, run, quarantine: InProcessEvaluator(trial_spec(c)), 1, StopFlag())
     write_report(exp.path, figures=False)
     doc = report(exp.path)
     rows = {(c["key"], c["credit"]): c for c in doc["claims"]}
