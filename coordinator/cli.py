@@ -519,6 +519,20 @@ def cmd_workers(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    from coordinator.dashboard.serve import network_of, serve
+
+    recorded = None if zenoh_config.uses_network(args) else network_of(args.directories)
+    if recorded is not None:
+        args.connect, args.namespace = recorded
+    if args.directories and recorded is None and not zenoh_config.uses_network(args):
+        return serve(args.directories, None, args.namespace, "no network", args.host, args.port, args.ros)
+    config = zenoh_config.config_or_local_router(args)
+    network = ", ".join(args.connect or args.listen) or zenoh_config.LOCAL_ROUTER
+    with zenoh_config.open_session(config, wait=5, what="dashboard") as session:
+        return serve(args.directories, session, args.namespace, network, args.host, args.port, args.ros)
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad flags in one line naming the command and what is wrong (``-h`` shows the usage)."""
 
@@ -631,6 +645,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object per worker")
     zenoh_config.add_arguments(p)
     p.set_defaults(func=cmd_workers)
+
+    p = sub.add_parser("dashboard", help="a live, read-only page of runs, workers, robots and experiments")
+    p.add_argument("directories", nargs="*", metavar="DIR", help="run or experiment directories to show too")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8050, help="port to serve on (default 8050)")
+    p.add_argument(
+        "--ros",
+        choices=("bridge", "rmw"),
+        default="bridge",
+        help="how robots' topics reach "
+        "zenoh, for their live trial (default bridge; a robot on DDS alone is not drawn)",
+    )
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="key prefix (default animat)")
+    zenoh_config.add_arguments(p)
+    p.set_defaults(func=cmd_dashboard)
 
     p = sub.add_parser("replay", help="run a saved rule set on any maze and start, and draw it")
     p.add_argument("rule_set", help="rule set JSON file (e.g. a run's best.json)")

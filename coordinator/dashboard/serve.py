@@ -1,0 +1,78 @@
+"""``animat dashboard``'s server: Bokeh's (Tornado) server on one port, one page a browser tab."""
+
+from __future__ import annotations
+
+import errno
+import sys
+from pathlib import Path
+
+import zenoh
+
+from coordinator.dashboard.follow import Follower
+from coordinator.dashboard.state import Board
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def network_of(directories: list[str]) -> tuple[list[str], str] | None:
+    """(connect endpoints, namespace) a running run among ``directories`` records in its
+    endpoint.json, for a dashboard given no zenoh flags; None if none does."""
+    import json
+
+    for d in directories:
+        path = Path(d) / "endpoint.json"
+        try:
+            doc = json.loads(path.read_text())
+            return list(doc["connect"]), str(doc["namespace"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
+
+
+def serve(
+    directories: list[str],
+    session: zenoh.Session | None,
+    namespace: str,
+    network: str,
+    host: str = "127.0.0.1",
+    port: int = 8050,
+    ros: str = "bridge",
+) -> int:
+    """Serve the page on ``host``:``port`` until interrupted, from ``session`` (None: no network)
+    and ``directories`` (run or experiment directories). A port in use: a ValueError naming it."""
+    from bokeh.application import Application
+    from bokeh.application.handlers.function import FunctionHandler
+    from bokeh.server.server import Server
+
+    from coordinator.dashboard.page import build
+
+    board = Board(network)
+    follower = Follower(board, session, namespace, directories, ros)
+    origins = [f"{h}:{port}" for h in {"127.0.0.1", "localhost", host} if ":" not in h] if host in LOOPBACK else ["*"]
+    if host not in LOOPBACK:
+        print(
+            f"animat: dashboard: warning: listening on {host}: anyone who reaches port {port} sees the runs",
+            file=sys.stderr,
+        )
+    try:
+        server = Server(
+            {"/": Application(FunctionHandler(lambda doc: build(doc, board)))},
+            address=host,
+            port=port,
+            allow_websocket_origin=origins,
+            num_procs=1,
+        )
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ValueError(f"port {port} on {host} is in use: choose another with --port") from None
+        raise
+    follower.start()
+    try:
+        server.start()
+        shown = f"[{host}]" if ":" in host else host
+        print(f"animat dashboard: http://{shown}:{port}/ (read-only; Ctrl-C stops it)", flush=True)
+        server.io_loop.start()
+    finally:
+        server.stop()
+        follower.close()
+    return 0
