@@ -527,10 +527,9 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         args.connect, args.namespace = recorded
     if args.directories and recorded is None and not zenoh_config.uses_network(args):
         return serve(args.directories, None, args.namespace, "no network", args.host, args.port, args.ros)
-    config = zenoh_config.config_or_local_router(args)
     network = ", ".join(args.connect or args.listen) or zenoh_config.LOCAL_ROUTER
-    with zenoh_config.open_session(config, wait=5, what="dashboard") as session:
-        return serve(args.directories, session, args.namespace, network, args.host, args.port, args.ros)
+    config = zenoh_config.config_or_local_router(args)
+    return serve(args.directories, config, args.namespace, network, args.host, args.port, args.ros)
 
 
 class _Parser(argparse.ArgumentParser):

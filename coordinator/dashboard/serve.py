@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import errno
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import zenoh
 
 from coordinator.dashboard.follow import Follower
-from coordinator.dashboard.state import Board
+from coordinator.dashboard.state import Board, directory_kind
+from shared import zenoh_config
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -31,15 +33,16 @@ def network_of(directories: list[str]) -> tuple[list[str], str] | None:
 
 def serve(
     directories: list[str],
-    session: zenoh.Session | None,
+    config: zenoh.Config | None,
     namespace: str,
     network: str,
     host: str = "127.0.0.1",
     port: int = 8050,
     ros: str = "bridge",
 ) -> int:
-    """Serve the page on ``host``:``port`` until interrupted, from ``session`` (None: no network)
-    and ``directories`` (run or experiment directories). A port in use: a ValueError naming it."""
+    """Serve the page on ``host``:``port`` until interrupted, from the zenoh network of ``config``
+    (None: no network) and ``directories`` (run or experiment directories). A port in use, or a
+    network not reached in 5 s: a ValueError in one line."""
     from bokeh.application import Application
     from bokeh.application.handlers.function import FunctionHandler
     from bokeh.server.server import Server
@@ -47,8 +50,13 @@ def serve(
     from coordinator.dashboard.page import build
 
     board = Board(network)
-    follower = Follower(board, session, namespace, directories, ros)
-    origins = [f"{h}:{port}" for h in {"127.0.0.1", "localhost", host} if ":" not in h] if host in LOOPBACK else ["*"]
+    for d in directories:
+        directory_kind(d)  # before anything: a directory that is neither is named
+    origins = (
+        [f"{h}:{port}" for h in {"127.0.0.1", "localhost", host} if ":" not in h]
+        if host in LOOPBACK
+        else ["*"]
+    )
     if host not in LOOPBACK:
         print(
             f"animat: dashboard: warning: listening on {host}: anyone who reaches port {port} sees the runs",
@@ -66,13 +74,20 @@ def serve(
         if exc.errno == errno.EADDRINUSE:
             raise ValueError(f"port {port} on {host} is in use: choose another with --port") from None
         raise
-    follower.start()
-    try:
-        server.start()
-        shown = f"[{host}]" if ":" in host else host
-        print(f"animat dashboard: http://{shown}:{port}/ (read-only; Ctrl-C stops it)", flush=True)
-        server.io_loop.start()
-    finally:
-        server.stop()
-        follower.close()
+    with zenoh_config.open_session(config, wait=5, what="dashboard") if config else nullcontext() as session:
+        follower = Follower(board, session, namespace, directories, ros)
+        follower.start()
+        try:
+            _run(server, host, port)
+        finally:
+            server.stop()
+            follower.close()
     return 0
+
+
+def _run(server, host: str, port: int) -> None:
+    """Print the URL and serve until interrupted."""
+    server.start()
+    shown = f"[{host}]" if ":" in host else host
+    print(f"animat dashboard: http://{shown}:{port}/ (read-only; Ctrl-C stops it)", flush=True)
+    server.io_loop.start()

@@ -31,7 +31,8 @@ PATH_POINTS = 20_000
 """Most points of a robot's live path kept (the oldest go first)."""
 
 RESET_JUMP = 0.3
-"""m: a robot whose odometry jumps farther than this between two readings was reset: a new path."""
+"""m: a robot whose odometry jumps farther than this between two readings, or back to its odometry
+frame's origin exactly (a reset stand-in robot's), was reset: a new path begins."""
 
 
 @dataclass
@@ -151,7 +152,7 @@ class RobotView:
         """A pose in the odometry frame (m), placed on the maze at the start pose."""
         x0, y0, h0 = self.start
         x, y = x0 + math.cos(h0) * ox - math.sin(h0) * oy, y0 + math.sin(h0) * ox + math.cos(h0) * oy
-        if self.x and math.hypot(x - self.x[-1], y - self.y[-1]) > RESET_JUMP:
+        if ox == oy == 0.0 or (self.x and math.hypot(x - self.x[-1], y - self.y[-1]) > RESET_JUMP):
             self.x, self.y = [], []
         self.x.append(x)
         self.y.append(y)
