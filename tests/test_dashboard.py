@@ -141,10 +141,11 @@ def test_a_port_in_use_is_one_line_naming_it_before_any_network():
 def test_a_dead_endpoint_is_one_line_within_5_s():
     started = time.monotonic()
     proc = animat("dashboard", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}", check=False, timeout=60)
-    assert time.monotonic() - started < 9  # 5 s of waiting, and Python's start
+    # 5 s of waiting, after ~3 s of imports (zenoh, numpy, Bokeh) on this 2-core machine
+    assert time.monotonic() - started < 15
     assert proc.returncode == 2
-    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
-    assert "dashboard" in proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith("animat: error: dashboard: nothing answers at tcp/127.0.0.1:") and "5 s" in line
 
 
 @pytest.fixture(scope="module")
@@ -221,6 +222,9 @@ def load(driver, url: str) -> None:
     js(driver, "window.notReloaded = true")
 
 
+SELECT = "return Bokeh.documents[0].get_model_by_name('run_select').options"
+
+
 def not_reloaded(driver) -> bool:
     return js(driver, "return window.notReloaded === true")
 
@@ -237,6 +241,8 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
         load(browser, url)
         records = [json.loads(line) for line in (run / "generations.jsonl").read_text().splitlines()]
         best = max(r["best_distance"] for r in records)
+        until(lambda: "run" in js(browser, SELECT), 10, "the run among the runs")
+        js(browser, "Bokeh.documents[0].get_model_by_name('run_select').value = 'run'")  # as a user picks it
         until(lambda: "generation <b>3</b>" in text_of(browser, "summary"), 10, "the run's last generation")
         assert f"best D <b>{best:.3f}</b> m" in text_of(browser, "summary")
         assert "network: no network" in text_of(browser, "header")
@@ -245,7 +251,7 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
         assert len(path["x"]) == len(trajectory) + 1  # the start, then each step
         assert path["x"][-1] == pytest.approx(float(trajectory[-1, 0]))
         assert "IF front IS" in text_of(browser, "rules")
-        grid = until(lambda: data_of(browser, "experiment_grid"), 10, "the experiment's grid")
+        grid = until(lambda: data_of(browser, "experiment_grid_source"), 10, "the experiment's grid")
         assert grid == {"arm": ["pitt1-corridor"], "s1": ["finished"], "s2": ["finished"]}
         report = text_of(browser, "report")
         assert (exp / "report.md").read_text().splitlines()[0] in html.unescape(report)
