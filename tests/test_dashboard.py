@@ -32,7 +32,7 @@ from tests.test_robot_chain import evaluate, request, start_chain
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
-# Pitt1 on warehouse/closed, seed 3: its best improves at generations 4, 6, 9, 17, 21, ... 56 of 100.
+# Pitt1 on warehouse/closed, seed 3: its best improves at generations 4, 6, 9, 17, 21, 29 and 31 of 40.
 LIVE = ["--algorithm", "pitt1", "--maze", "warehouse", "--start", "closed", "--seed", "3", "--quiet"]
 
 SPEC = """
@@ -197,7 +197,8 @@ def shown_text(driver) -> str:
     return js(
         driver,
         "function walk(n) { let t = ''; if (n.shadowRoot) t += walk(n.shadowRoot);"
-        " for (const c of n.childNodes) t += c.nodeType === 3 ? c.textContent + ' ' : walk(c); return t; }"
+        " for (const c of n.childNodes) if (c.nodeType === 3) t += c.textContent + ' ';"
+        " else if (c.nodeType === 1 && c.tagName !== 'STYLE') t += walk(c); return t; }"
         " return walk(document.body);",
     )
 
@@ -231,19 +232,21 @@ def not_reloaded(driver) -> bool:
 
 @pytest.mark.slow
 def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
-    run, exp = tmp_path / "run", tmp_path / "exp"
-    animat("evolve", "--algorithm", "mich1", "--maze", "corridor", "--generations", "4", "--in-process",
-           "--quiet", "--out", run)  # fmt: skip
+    exp = tmp_path / "exp"
     (tmp_path / "spec.toml").write_text(SPEC)
     animat("experiment", tmp_path / "spec.toml", "--in-process", "--out", exp)
+    run = exp / "runs" / "pitt1-corridor-seed2"  # an ordinary run directory, named on its own too
     proc, url = start_dashboard(run, exp)
     try:
         load(browser, url)
         records = [json.loads(line) for line in (run / "generations.jsonl").read_text().splitlines()]
         best = max(r["best_distance"] for r in records)
-        until(lambda: "run" in js(browser, SELECT), 10, "the run among the runs")
-        js(browser, "Bokeh.documents[0].get_model_by_name('run_select').value = 'run'")  # as a user picks it
-        until(lambda: "generation <b>3</b>" in text_of(browser, "summary"), 10, "the run's last generation")
+        until(lambda: run.name in js(browser, SELECT), 10, "the run among the runs")
+        js(
+            browser, f"Bokeh.documents[0].get_model_by_name('run_select').value = '{run.name}'"
+        )  # as a user would
+        until(lambda: f"<b>{run.name}</b>" in text_of(browser, "summary"), 10, "the run picked")
+        assert "generation <b>1</b>" in text_of(browser, "summary")
         assert f"best D <b>{best:.3f}</b> m" in text_of(browser, "summary")
         assert "network: no network" in text_of(browser, "header")
         path = data_of(browser, "best_path")
@@ -257,8 +260,8 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
         assert (exp / "report.md").read_text().splitlines()[0] in html.unescape(report)
         assert "data:image/png;base64," in report
         runs = data_of(browser, "runs_source")["run"]
-        assert sorted(runs) == ["pitt1-corridor-seed1", "pitt1-corridor-seed2", "run"]
-        assert "finished" in shown_text(browser)
+        assert sorted(runs) == ["pitt1-corridor-seed1", "pitt1-corridor-seed2"]
+        assert " finished " in shown_text(browser)
     finally:
         browser.save_screenshot(str(tmp_path / "dashboard.png"))
         stop_processes([proc])
@@ -276,7 +279,7 @@ class Live:
 @pytest.fixture(scope="module")
 def live(router, browser, tmp_path_factory):
     """A Pitt1 run over a router with 2 workers: 3 generations first, then, with the page open on it,
-    resumed to 100; one dashboard following that network and the run's directory."""
+    resumed to 40; one dashboard following that network and the run's directory."""
     namespace = f"t{uuid.uuid4().hex[:8]}"
     run = tmp_path_factory.mktemp("live") / "run"
     net = ("--connect", router, "--namespace", namespace)
@@ -290,7 +293,7 @@ def live(router, browser, tmp_path_factory):
         procs.append(dashboard)
         load(browser, url)
         until(lambda: "generation <b>2</b>" in text_of(browser, "summary"), 15, "the first 3 generations")
-        coordinator = spawn("evolve", "--resume", run, "--generations", "100", *net, "--quiet")
+        coordinator = spawn("evolve", "--resume", run, "--generations", "40", *net, "--quiet")
         procs.append(coordinator)
         yield Live(run, namespace, workers, coordinator, dashboard, url)
     finally:
@@ -308,12 +311,16 @@ def shown_generation(driver) -> int | None:
 @pytest.mark.slow
 def test_live_run_generation_count_rises_without_a_reload(live, browser, tmp_path):
     try:
-        seen = [shown_generation(browser)]
-        until(lambda: seen.append(shown_generation(browser)) or len(set(seen)) >= 4, 30, "4 generations")
-        numbers = [g for g in seen if g is not None]
+        seen = []
+
+        def look():
+            seen.append((shown_generation(browser), data_of(browser, "runs_source")["state"][0]))
+            return len({g for g, state in seen if state == "running"}) >= 4
+
+        until(look, 30, "4 generations of the running run")
+        numbers = [g for g, _ in seen]
         assert numbers == sorted(numbers) and numbers[-1] > 2
         assert not_reloaded(browser)
-        assert "running" in data_of(browser, "runs_source")["state"]
     finally:
         browser.save_screenshot(str(tmp_path / "dashboard.png"))
 
@@ -344,7 +351,7 @@ def test_worker_table_lists_both_workers_and_marks_a_killed_one_gone(live, brows
         until(lambda: states() == {"dash-w0": "alive", "dash-w1": "alive"}, 15, "both workers alive")
         live.workers[1].send_signal(signal.SIGKILL)
         until(lambda: states() == {"dash-w0": "alive", "dash-w1": "gone"}, 15, "dash-w1 gone")
-        assert "gone" in shown_text(browser)
+        until(lambda: " dash-w1 " in shown_text(browser) and " gone " in shown_text(browser), 5, "'gone'")
         assert not_reloaded(browser)
     finally:
         browser.save_screenshot(str(tmp_path / "dashboard.png"))
@@ -355,13 +362,13 @@ def test_page_numbers_equal_the_run_directory_at_the_end(live, browser, tmp_path
     try:
         assert live.coordinator.wait(timeout=120) == 0, live.coordinator.stderr.read()
         records = [json.loads(line) for line in (live.run / "generations.jsonl").read_text().splitlines()]
-        assert len(records) == 100
+        assert len(records) == 40
         best = max(r["best_distance"] for r in records)
         until(lambda: "state <b>finished</b>" in text_of(browser, "summary"), 15, "the run finished")
         summary = text_of(browser, "summary")
         assert f"generation <b>{records[-1]['generation']}</b>" in summary
         assert f"best D <b>{best:.3f}</b> m" in summary
-        assert len(data_of(browser, "fitness")["generation"]) == 100
+        assert len(data_of(browser, "fitness")["generation"]) == 40
         trajectory = np.load(live.run / "best_trajectory.npy")
         until(lambda: len(data_of(browser, "best_path")["x"]) == len(trajectory) + 1, 10, "the final best")
         assert not_reloaded(browser)

@@ -143,7 +143,7 @@ def _summary(run: RunView | None) -> str:
     if run is None:
         return "<b>no run yet</b>"
     gen = "no generation yet" if run.generation is None else f"generation <b>{run.generation}</b>"
-    limit = "" if run.limit is None else f" of 0..{run.limit - 1}"
+    limit = "" if run.limit is None else f" (limit {run.limit})"
     best = "" if run.best_distance is None else f", best D <b>{run.best_distance:.3f}</b> m"
     adequate = "" if run.adequate is None else f", first adequate at generation {run.adequate}"
     where = f" ({html.escape(run.directory)})" if run.directory else ""

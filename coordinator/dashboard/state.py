@@ -249,8 +249,9 @@ class Board:
         """What a run directory holds: its settings, new records, and its best trial if it changed."""
         with self._lock:
             known = self._run(view.run)
-            for name in ("algorithm", "maze", "start", "seed", "credit", "limit", "directory", "maze_map"):
+            for name in ("algorithm", "maze", "start", "seed", "credit", "directory", "maze_map"):
                 setattr(known, name, getattr(view, name))
+            known.limit = max(known.limit or 0, view.limit or 0) or None  # a resume may raise config.json's
             known.validations = view.validations
             if known.state in ("running", "saved") or view.state == "running":  # an end heard on zenoh stays
                 known.state = view.state
