@@ -381,9 +381,10 @@ def test_a_lockstep_robot_trial_shows_its_path_growing(live, router, browser, tm
     robot = f"r{uuid.uuid4().hex[:6]}"
     procs: list = []
     try:
-        start_chain(procs, router, live.namespace, robot)
+        start_chain(procs, router, live.namespace, robot, worker=("--arena", "corridor"))
         until(lambda: robot in data_of(browser, "workers_source")["worker"], 30, "the robot worker")
-        until(lambda: f"robot <b>{robot}</b>" in text_of(browser, "robot_info"), 10, "the robot's trial")
+        until(lambda: f"robot <b>{robot}</b> in corridor" in text_of(browser, "robot_info"), 10, "the robot")
+        assert len(data_of(browser, "robot_path_maze")["left"]) == 4 + len(Maze.builtin("corridor").obstacles)
         with zenoh.open(zenoh_config.build_config(connect=[router])) as session:
             outcome = []
             trial = threading.Thread(

@@ -107,6 +107,18 @@ def _maze_data(maze: Maze | None) -> dict:
     }
 
 
+def _extend(source: ColumnDataSource, data: dict, key: str) -> None:
+    """Give ``source`` ``data``: only its new rows (streamed) when it extends what the source holds in
+    column ``key``, else all of it (a page keeps up with a fast run by sending only what is new)."""
+    held = list(source.data[key])
+    n = len(held)
+    if 0 < n <= len(data[key]) and held == data[key][:n]:
+        if len(data[key]) > n:
+            source.stream({k: v[n:] for k, v in data.items()})
+    else:
+        source.data = data
+
+
 def _run_rows(runs: list[RunView]) -> dict:
     return {
         "run": [r.run for r in runs],
@@ -281,7 +293,10 @@ def build(doc: Document, board: Board) -> None:
             pick.value = (running or names)[0]
         run = next((r for r in snap.runs if r.run == pick.value), None)
         summary.text = _summary(run)
-        fitness.data = _fitness_data(run)
+        if run is not None and shown["run"] == run.run:
+            _extend(fitness, _fitness_data(run), "generation")
+        else:
+            shown["run"], fitness.data = run.run if run else None, _fitness_data(run)
         key = (run.run, run.best_version) if run is not None else None
         if key != shown["best"]:
             shown["best"] = key
@@ -324,7 +339,7 @@ def _draw_robot(
     if shown["robot"] != robot.robot:
         shown["robot"] = robot.robot
         maze.data = _maze_data(robot.maze)
-    path.data = {"x": robot.x, "y": robot.y}
+    _extend(path, {"x": robot.x, "y": robot.y}, "x")
     if robot.ranges:
         ranges.data = {"sensor": SENSORS, "range": robot.ranges}
     where = robot.maze.name if robot.maze is not None else "an unknown maze (odometry frame)"
