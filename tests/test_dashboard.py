@@ -113,39 +113,40 @@ def test_robot_path_stands_on_the_maze_start_and_starts_anew_after_a_reset():
 def test_a_directory_that_is_neither_is_named(tmp_path):
     with pytest.raises(ValueError, match=f"{tmp_path}: not a run directory"):
         directory_kind(tmp_path)
-    proc = animat("dashboard", tmp_path, "--port", free_loopback_port(), check=False, timeout=60)
-    assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        f"animat: error: {tmp_path}: not a run directory (no config.json) nor an experiment "
-        "(no experiment.json)"
-    ]
-
-
-def test_a_port_in_use_is_one_line_naming_it_before_any_network():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        port = s.getsockname()[1]
-        # a dead endpoint too: the port is refused first, at once
-        proc = animat("dashboard", "--port", port, "--connect", "tcp/127.0.0.1:1", check=False, timeout=60)
-    assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        f"animat: error: port {port} on 127.0.0.1 is in use: choose another with --port"
-    ]
 
 
 # -- in real processes and a real browser --------------------------------------------------------
 
 
 @pytest.mark.slow
-def test_a_dead_endpoint_is_one_line_within_5_s():
-    started = time.monotonic()
-    proc = animat("dashboard", "--connect", f"tcp/127.0.0.1:{free_loopback_port()}", check=False, timeout=60)
-    # 5 s of waiting, after ~3 s of imports (zenoh, numpy, Bokeh) on this 2-core machine
-    assert time.monotonic() - started < 15
-    assert proc.returncode == 2
-    (line,) = proc.stderr.strip().splitlines()
-    assert line.startswith("animat: error: dashboard: nothing answers at tcp/127.0.0.1:") and "5 s" in line
+def test_bad_input_is_one_line_a_directory_a_port_in_use_a_dead_endpoint(tmp_path):
+    """A directory that is neither; a port in use (refused before the network, here a dead endpoint,
+    is tried); a dead endpoint: after 5 s of trying, counted from when the first failed (its imports
+    done: zenoh, numpy and Bokeh take seconds on a busy 2-core machine)."""
+
+    def fails(*args: str) -> tuple[list[str], float]:
+        started = time.monotonic()
+        proc = animat("dashboard", *args, check=False, timeout=60)
+        assert proc.returncode == 2
+        return proc.stderr.strip().splitlines(), time.monotonic() - started
+
+    lines, imports = fails(str(tmp_path), "--port", str(free_loopback_port()))
+    assert lines == [
+        f"animat: error: {tmp_path}: not a run directory (no config.json) nor an experiment "
+        "(no experiment.json)"
+    ]
+    dead = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        lines, _ = fails("--port", str(port), "--connect", dead)
+    assert lines == [f"animat: error: port {port} on 127.0.0.1 is in use: choose another with --port"]
+    lines, took = fails("--port", str(free_loopback_port()), "--connect", dead)
+    assert lines == [
+        f"animat: error: dashboard: nothing answers at {dead}: is a zenoh router there? (tried for 5 s)"
+    ]
+    assert took < imports + 5 + 2
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +154,7 @@ def browser():
     """One headless Chromium for the module's tests."""
     if not (CHROMIUM and DRIVER):
         pytest.skip("no chromium and chromedriver: apt-get install chromium chromium-driver (.ci/run does)")
-    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is in the dashboard extra")
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is in the test extra")
     from selenium.webdriver.chrome.service import Service
 
     options = webdriver.ChromeOptions()
@@ -234,31 +235,35 @@ def not_reloaded(driver) -> bool:
 def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
     exp = tmp_path / "exp"
     (tmp_path / "spec.toml").write_text(SPEC)
-    animat("experiment", tmp_path / "spec.toml", "--in-process", "--out", exp)
+    experiment = spawn("experiment", tmp_path / "spec.toml", "--in-process", "--out", exp)
     run = exp / "runs" / "pitt1-corridor-seed2"  # an ordinary run directory, named on its own too
-    proc, url = start_dashboard(run, exp)
+    until(lambda: (run / "config.json").exists() or experiment.poll() is not None, 60, "the run's directory")
+    proc, url = start_dashboard(run, exp)  # the page follows the experiment as it goes
     try:
         load(browser, url)
+        assert experiment.wait(timeout=120) == 0, experiment.stderr.read()
         records = [json.loads(line) for line in (run / "generations.jsonl").read_text().splitlines()]
         best = max(r["best_distance"] for r in records)
         until(lambda: run.name in js(browser, SELECT), 10, "the run among the runs")
-        js(
-            browser, f"Bokeh.documents[0].get_model_by_name('run_select').value = '{run.name}'"
-        )  # as a user would
-        until(lambda: f"<b>{run.name}</b>" in text_of(browser, "summary"), 10, "the run picked")
-        assert "generation <b>1</b>" in text_of(browser, "summary")
+        pick = f"Bokeh.documents[0].get_model_by_name('run_select').value = '{run.name}'"
+        js(browser, pick)  # as a user picks it
+        summary = f"<b>{run.name}</b>: pitt1 corridor/left seed 2 ({run}): generation <b>1</b> (limit 2)"
+        until(lambda: text_of(browser, "summary").startswith(summary), 10, "the run's last generation")
         assert f"best D <b>{best:.3f}</b> m" in text_of(browser, "summary")
         assert "network: no network" in text_of(browser, "header")
-        path = data_of(browser, "best_path")
         trajectory = np.load(run / "best_trajectory.npy")
-        assert len(path["x"]) == len(trajectory) + 1  # the start, then each step
+        path = until(
+            lambda: (p := data_of(browser, "best_path"))["x"] and len(p["x"]) == len(trajectory) + 1 and p,
+            10,
+            "the best trajectory: the start, then each step",
+        )
         assert path["x"][-1] == pytest.approx(float(trajectory[-1, 0]))
         assert "IF front IS" in text_of(browser, "rules")
-        grid = until(lambda: data_of(browser, "experiment_grid_source"), 10, "the experiment's grid")
-        assert grid == {"arm": ["pitt1-corridor"], "s1": ["finished"], "s2": ["finished"]}
+        finished = {"arm": ["pitt1-corridor"], "s1": ["finished"], "s2": ["finished"]}
+        until(lambda: data_of(browser, "experiment_grid_source") == finished, 10, "the grid of finished runs")
+        until(lambda: "data:image/png;base64," in text_of(browser, "report"), 10, "the report's figures")
         report = text_of(browser, "report")
         assert (exp / "report.md").read_text().splitlines()[0] in html.unescape(report)
-        assert "data:image/png;base64," in report
         runs = data_of(browser, "runs_source")["run"]
         assert sorted(runs) == ["pitt1-corridor-seed1", "pitt1-corridor-seed2"]
         assert " finished " in shown_text(browser)
