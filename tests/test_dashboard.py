@@ -293,9 +293,12 @@ def live(router, browser, tmp_path_factory):
     try:
         with zenoh.open(zenoh_config.build_config(connect=[router])) as session:
             wait_for_workers(session, namespace, 2)
-        animat("evolve", *LIVE, "--generations", "3", *net, "--out", run)
-        dashboard, url = start_dashboard(*net, run)
+        first = spawn("evolve", *LIVE, "--generations", "3", *net, "--out", run)
+        procs.append(first)
+        until(lambda: (run / "config.json").exists() or first.poll() is not None, 60, "the run's directory")
+        dashboard, url = start_dashboard(*net, run)  # while the first 3 generations run
         procs.append(dashboard)
+        assert first.wait(timeout=120) == 0, first.stderr.read()
         load(browser, url)
         until(lambda: "generation <b>2</b>" in text_of(browser, "summary"), 15, "the first 3 generations")
         coordinator = spawn("evolve", "--resume", run, "--generations", "40", *net, "--quiet")
