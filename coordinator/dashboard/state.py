@@ -8,11 +8,10 @@ hands a page deep copies to draw. Reading run and experiment directories is here
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -75,20 +74,23 @@ class RunView:
     validations: list[dict] = field(default_factory=list)
     """{"generation", "sim_distance", "robot_distance" (m), ...} as validation.jsonl"""
 
-    @property
-    def generation(self) -> int | None:
-        """The last generation recorded."""
-        return max(self.records) if self.records else None
+    generation: int | None = None
+    """the last generation recorded"""
+    best_distance: float | None = None
+    """the best D (m) of any generation so far"""
+    adequate: int | None = None
+    """the first generation with an adequate rule set"""
 
-    @property
-    def best_distance(self) -> float | None:
-        """The best D (m) of any generation so far."""
-        return max((r["best_distance"] for r in self.records.values()), default=None)
-
-    @property
-    def adequate(self) -> int | None:
-        """The first generation with an adequate rule set, or None."""
-        return min((g for g, r in self.records.items() if r.get("adequate")), default=None)
+    def add(self, record: dict) -> None:
+        """Keep a generation record (as generations.jsonl's); the figures above follow it."""
+        g = int(record["generation"])
+        self.records[g] = record
+        self.generation = g if self.generation is None else max(self.generation, g)
+        d = record.get("best_distance")
+        if isinstance(d, (int, float)):
+            self.best_distance = d if self.best_distance is None else max(self.best_distance, d)
+        if record.get("adequate") and (self.adequate is None or g < self.adequate):
+            self.adequate = g
 
     @property
     def label(self) -> str:
@@ -215,7 +217,7 @@ class Board:
     def take_record(self, run: str, record: dict) -> None:
         """A generation record (as generations.jsonl's) of ``run``."""
         with self._lock:
-            self._run(run).records[int(record["generation"])] = record
+            self._run(run).add(record)
             self._changed()
 
     def take_status(self, doc: dict) -> None:
@@ -234,7 +236,7 @@ class Board:
             records = doc.get("records")
             for r in records if isinstance(records, list) else []:
                 if isinstance(r, dict) and isinstance(r.get("generation"), int):
-                    view.records[r["generation"]] = r
+                    view.add(r)
             self._changed()
 
     def take_gone(self, run: str) -> None:
@@ -256,7 +258,7 @@ class Board:
             if known.state in ("running", "saved") or view.state == "running":  # an end heard on zenoh stays
                 known.state = view.state
             for r in records:
-                known.records[int(r["generation"])] = r
+                known.add(r)
             if best is not None:
                 known.best, known.best_version = best, known.best_version + 1
             self._changed()
@@ -264,12 +266,14 @@ class Board:
     def take_workers(self, infos: list[dict]) -> None:
         """The workers alive now; a worker seen before and missing now is kept, marked gone."""
         with self._lock:
+            before = {k: replace(v) for k, v in self.workers.items()}
             alive = {str(w["worker_id"]) for w in infos}
             for info in infos:
                 self.workers[str(info["worker_id"])] = WorkerView.from_info(info)
             for worker_id, view in self.workers.items():
                 view.gone = worker_id not in alive
-            self._changed()
+            if self.workers != before:  # a quiet pool redraws no page
+                self._changed()
 
     def robot(self, name: str, maze: Maze | None, start: str | None = None) -> None:
         """Start following robot ``name`` standing in ``maze`` at ``start`` (None: the maze's first;
@@ -298,16 +302,23 @@ class Board:
             self._changed()
 
     def snapshot(self) -> Snapshot:
-        """Copies of everything now; pages at one version share one (they only read it)."""
+        """Copies of everything now; pages at one version share one (they only read it). Records,
+        best trials, validations and experiments are never changed once taken, so they are shared."""
         with self._lock:
             if self._snapshot is not None and self._snapshot.version == self.version:
                 return self._snapshot
             self._snapshot = Snapshot(
                 self.version,
-                copy.deepcopy(sorted(self.runs.values(), key=lambda r: r.run)),
-                copy.deepcopy(sorted(self.workers.values(), key=lambda w: w.worker_id)),
-                copy.deepcopy(sorted(self.robots.values(), key=lambda r: r.robot)),
-                copy.deepcopy(list(self.experiments.values())),
+                [
+                    replace(r, records=dict(r.records), quarantined=dict(r.quarantined))
+                    for r in sorted(self.runs.values(), key=lambda r: r.run)
+                ],
+                [replace(w) for w in sorted(self.workers.values(), key=lambda w: w.worker_id)],
+                [
+                    replace(r, x=list(r.x), y=list(r.y), ranges=list(r.ranges))
+                    for r in sorted(self.robots.values(), key=lambda r: r.robot)
+                ],
+                list(self.experiments.values()),
                 self.network,
             )
             return self._snapshot
