@@ -39,6 +39,9 @@ GENERATION = (
 )
 
 
+OPTIONS = "return Bokeh.documents[0].get_model_by_name('run_select').options"
+
+
 def animat(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "coordinator.cli", *map(str, args)], stdout=subprocess.PIPE, text=True
@@ -67,6 +70,10 @@ def timed_run(out: Path, generations: int, net: tuple, page=None) -> tuple[float
     log = out / "generations.jsonl"
 
     def sample() -> None:
+        pick = f"Bokeh.documents[0].get_model_by_name('run_select').value = '{out.name}'"
+        while proc.poll() is None and out.name not in page.execute_script(OPTIONS):
+            time.sleep(0.05)
+        page.execute_script(pick)  # as a user picks the run
         while proc.poll() is None:
             shown = page.execute_script(GENERATION)
             try:
@@ -77,7 +84,7 @@ def timed_run(out: Path, generations: int, net: tuple, page=None) -> tuple[float
                 lags.append(max(0, done - 1 - shown))
             time.sleep(0.1)
 
-    sampler = threading.Thread(target=sample) if page is not None else None
+    sampler = threading.Thread(target=sample) if page is not None else None  # run ids: the names here
     if sampler:
         sampler.start()
     proc.wait()
@@ -141,7 +148,7 @@ def main() -> None:
                 for tab in browser.window_handles:
                     browser.switch_to.window(tab)
                     browser.get(url if with_pages else "about:blank")
-                time.sleep(3)
+                time.sleep(5)  # the pages' documents made, or discarded (after ~2 s)
                 c0, t0 = cpu_seconds(dashboard.pid), time.monotonic()
                 pace, _, _ = timed_run(tmp / f"r{k}{with_pages}", args.generations, net)
                 busy[with_pages].append(100 * (cpu_seconds(dashboard.pid) - c0) / (time.monotonic() - t0))

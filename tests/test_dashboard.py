@@ -69,6 +69,8 @@ def test_board_keeps_a_vanished_worker_marked_gone_and_counts_changes():
     board.take_workers([info, {**info, "worker_id": "w2"}])
     first = board.snapshot()
     assert board.snapshot() is first  # nothing changed: pages share one copy
+    board.take_workers([info, {**info, "worker_id": "w2"}])
+    assert board.snapshot() is first  # the same pool again: no page redraws
     board.take_workers([info])
     snap = board.snapshot()
     assert snap.version > first.version
@@ -99,8 +101,9 @@ def test_robot_path_stands_on_the_maze_start_and_starts_anew_after_a_reset():
     maze = Maze.builtin("corridor")
     x0, y0, heading = maze.start_pose()
     view = RobotView("r1", maze, (x0, y0, heading))
-    view.add_pose(0.0, 0.0)
-    view.add_pose(0.1, 0.0)  # 10 cm ahead along the start's heading
+    assert view.add_pose(0.0, 0.0)
+    assert not view.add_pose(0.0, 0.0)  # standing still: nothing new to draw
+    assert view.add_pose(0.1, 0.0)  # 10 cm ahead along the start's heading
     assert view.x[1] == pytest.approx(x0 + 0.1 * np.cos(heading))
     assert view.y[1] == pytest.approx(y0 + 0.1 * np.sin(heading))
     view.add_pose(0.0, 0.0)  # back at the start: the robot was reset

@@ -347,7 +347,7 @@ def _draw_robot(
     now = html.escape(worker.now) if worker is not None else "?"
     info.text = (
         f"robot <b>{html.escape(robot.robot)}</b> in {html.escape(where)}: {now}; "
-        f"path <b>{len(robot.x)}</b> points, {robot.readings} scans read"
+        f"path <b>{len(robot.x)}</b> points"
         + (f"; {len(snap.robots) - 1} more robots" if len(snap.robots) > 1 else "")
     )
 

@@ -69,6 +69,9 @@ def serve(
             port=port,
             allow_websocket_origin=origins,
             num_procs=1,
+            # a closed page's document (and its redraws) goes within ~2 s, not Bokeh's default 15-30 s
+            check_unused_sessions_milliseconds=1000,
+            unused_session_lifetime_milliseconds=1000,
         )
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:

@@ -147,19 +147,21 @@ class RobotView:
     y: list[float] = field(default_factory=list)
     ranges: list[float] = field(default_factory=list)
     """m: front, left45, left90, right45, right90"""
-    readings: int = 0
-    """range readings taken since the dashboard started"""
 
-    def add_pose(self, ox: float, oy: float) -> None:
-        """A pose in the odometry frame (m), placed on the maze at the start pose."""
+    def add_pose(self, ox: float, oy: float) -> bool:
+        """A pose in the odometry frame (m), placed on the maze at the start pose; whether the path
+        changed (a robot standing still repeats its pose)."""
         x0, y0, h0 = self.start
         x, y = x0 + math.cos(h0) * ox - math.sin(h0) * oy, y0 + math.sin(h0) * ox + math.cos(h0) * oy
+        if self.x and (x, y) == (self.x[-1], self.y[-1]):
+            return False
         if ox == oy == 0.0 or (self.x and math.hypot(x - self.x[-1], y - self.y[-1]) > RESET_JUMP):
             self.x, self.y = [], []
         self.x.append(x)
         self.y.append(y)
         if len(self.x) > PATH_POINTS:
             del self.x[: len(self.x) - PATH_POINTS], self.y[: len(self.y) - PATH_POINTS]
+        return True
 
 
 @dataclass
@@ -286,15 +288,16 @@ class Board:
     def take_pose(self, robot: str, ox: float, oy: float) -> None:
         """An odometry position (m, in the robot's odometry frame)."""
         with self._lock:
-            self.robots[robot].add_pose(ox, oy)
-            self._changed()
+            if self.robots[robot].add_pose(ox, oy):
+                self._changed()
 
     def take_ranges(self, robot: str, ranges: list[float]) -> None:
         """The five range readings (m) of the robot's latest scan."""
         with self._lock:
-            view = self.robots[robot]
-            view.ranges, view.readings = [float(r) for r in ranges], view.readings + 1
-            self._changed()
+            view, ranges = self.robots[robot], [float(r) for r in ranges]
+            if ranges != view.ranges:
+                view.ranges = ranges
+                self._changed()
 
     def take_experiment(self, view: ExperimentView) -> None:
         with self._lock:
