@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import errno
+import json
+import logging
 import sys
 from contextlib import nullcontext
 from pathlib import Path
@@ -19,8 +21,6 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 def network_of(directories: list[str]) -> tuple[list[str], str] | None:
     """(connect endpoints, namespace) a running run among ``directories`` records in its
     endpoint.json, for a dashboard given no zenoh flags; None if none does."""
-    import json
-
     for d in directories:
         path = Path(d) / "endpoint.json"
         try:
@@ -58,6 +58,9 @@ def serve(
         else ["*"]
     )
     if host not in LOOPBACK:
+        logging.getLogger("bokeh.server.util").setLevel(
+            logging.ERROR
+        )  # its own wildcard warning: ours says it
         print(
             f"animat: dashboard: warning: listening on {host}: anyone who reaches port {port} sees the runs",
             file=sys.stderr,
