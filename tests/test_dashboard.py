@@ -16,6 +16,7 @@ import subprocess
 import threading
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -275,13 +276,14 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
         stop_processes([proc])
 
 
+@dataclass
 class Live:
-    """The shared live run: its directory, namespace, workers, resumed coordinator and dashboard."""
+    """The shared live run: its directory, namespace, workers and resumed coordinator."""
 
-    def __init__(self, run: Path, namespace: str, workers: list, coordinator, dashboard, url: str):
-        self.run, self.namespace, self.workers = run, namespace, workers
-        self.coordinator, self.dashboard, self.url = coordinator, dashboard, url
-        self.seen: dict[str, list] = {}
+    run: Path
+    namespace: str
+    workers: list[subprocess.Popen]
+    coordinator: subprocess.Popen
 
 
 @pytest.fixture(scope="module")
@@ -306,7 +308,7 @@ def live(router, browser, tmp_path_factory):
         until(lambda: "generation <b>2</b>" in text_of(browser, "summary"), 15, "the first 3 generations")
         coordinator = spawn("evolve", "--resume", run, "--generations", "40", *net, "--quiet")
         procs.append(coordinator)
-        yield Live(run, namespace, workers, coordinator, dashboard, url)
+        yield Live(run, namespace, workers, coordinator)
     finally:
         for p in procs:
             if p.poll() is None:
