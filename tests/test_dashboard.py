@@ -170,11 +170,11 @@ def browser():
     driver.quit()
 
 
-def start_dashboard(*args: str) -> tuple[subprocess.Popen, str]:
+def start_dashboard(*args: str, host: str = "127.0.0.1") -> tuple[subprocess.Popen, str]:
     """``animat dashboard ARGS`` on a free port: the process and its URL (its first line)."""
-    proc = spawn("dashboard", "--port", str(free_loopback_port()), *map(str, args))
+    proc = spawn("dashboard", "--host", host, "--port", str(free_loopback_port()), *map(str, args))
     line = proc.stdout.readline()
-    assert "http://127.0.0.1:" in line, proc.stderr.read()
+    assert f"http://{host}:" in line, proc.stderr.read()
     return proc, line.split()[2]
 
 
@@ -242,7 +242,9 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
     experiment = spawn("experiment", tmp_path / "spec.toml", "--in-process", "--out", exp)
     run = exp / "runs" / "pitt1-corridor-seed2"  # an ordinary run directory, named on its own too
     until(lambda: (run / "config.json").exists() or experiment.poll() is not None, 60, "the run's directory")
-    proc, url = start_dashboard(run, exp)  # the page follows the experiment as it goes
+    # the page follows the experiment as it goes; served on another address than 127.0.0.1 (still this
+    # host's loopback), which the dashboard warns of
+    proc, url = start_dashboard(run, exp, host="127.0.0.2")
     try:
         load(browser, url)
         assert experiment.wait(timeout=120) == 0, experiment.stderr.read()
@@ -274,6 +276,10 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
     finally:
         browser.save_screenshot(str(tmp_path / "dashboard.png"))
         stop_processes([proc])
+    port = url.rsplit(":", 1)[1].strip("/")
+    assert proc.stderr.read().splitlines() == [
+        f"animat: dashboard: warning: listening on 127.0.0.2: anyone who reaches port {port} sees the runs"
+    ]
 
 
 @dataclass
