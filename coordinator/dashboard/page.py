@@ -1,11 +1,12 @@
 """The dashboard's page: Bokeh models drawn from a :class:`~coordinator.dashboard.state.Snapshot`.
 
-Each open page checks the board every :data:`REFRESH_MS` ms and, when its ``version`` moved,
-replaces its sources' data; Bokeh's server sends the browser only what changed. A page's one
-control picks which run it details; nothing on it reaches a run, a worker or a robot.
-Models carry ``name``\\ s (``runs``, ``summary``, ``fitness``, ``best_path``, ``workers``,
-``robot_path``, ``robot_ranges``, ``experiment_grid``, ``report``) for tests and for reading the
-page with ``Bokeh.documents[0].get_model_by_name``.
+Each open page checks the board every :data:`REFRESH_MS` ms and, when its ``version`` moved, sets
+its models from the snapshot: a run's fitness rows and a robot's path are streamed (only the new
+rows go to the browser), the rest replaced. A page's one control picks which run it details;
+nothing on it reaches a run, a worker or a robot. Models carry names for tests and for reading the
+page with ``Bokeh.documents[0].get_model_by_name``: the Divs ``header``, ``summary``, ``rules``,
+``robot_info``, ``report``; the sources ``fitness``, ``best_path``, ``validation``, ``robot_path``,
+``robot_ranges`` and ``runs_source``, ``workers_source``, ``experiment_grid_source`` (the tables').
 """
 
 from __future__ import annotations
