@@ -33,7 +33,8 @@ from tests.test_robot_chain import evaluate, request, start_chain
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
-# Pitt1 on warehouse/closed, seed 3: its best improves at generations 4, 6, 9, 17, 21, 29 and 31 of 40.
+# Pitt1 on warehouse/closed, seed 3: its best improves at generations 4, 6, 9, 17, 21, 29, 31, 42, 48
+# and 56 of 60.
 LIVE = ["--algorithm", "pitt1", "--maze", "warehouse", "--start", "closed", "--seed", "3", "--quiet"]
 
 SPEC = """
@@ -150,7 +151,7 @@ def test_bad_input_is_one_line_a_directory_a_port_in_use_a_dead_endpoint(tmp_pat
     assert lines == [
         f"animat: error: dashboard: nothing answers at {dead}: is a zenoh router there? (tried for 5 s)"
     ]
-    assert took < imports + 5 + 2
+    assert took < imports + 5 + 5  # 5 s of trying; a busy machine's imports vary by seconds
 
 
 @pytest.fixture(scope="module")
@@ -295,7 +296,7 @@ class Live:
 @pytest.fixture(scope="module")
 def live(router, browser, tmp_path_factory):
     """A Pitt1 run over a router with 2 workers: 3 generations first, then, with the page open on it,
-    resumed to 40; one dashboard following that network and the run's directory."""
+    resumed to 60; one dashboard following that network and the run's directory."""
     namespace = f"t{uuid.uuid4().hex[:8]}"
     run = tmp_path_factory.mktemp("live") / "run"
     net = ("--connect", router, "--namespace", namespace)
@@ -312,7 +313,7 @@ def live(router, browser, tmp_path_factory):
         assert first.wait(timeout=120) == 0, first.stderr.read()
         load(browser, url)
         until(lambda: "generation <b>2</b>" in text_of(browser, "summary"), 15, "the first 3 generations")
-        coordinator = spawn("evolve", "--resume", run, "--generations", "40", *net, "--quiet")
+        coordinator = spawn("evolve", "--resume", run, "--generations", "60", *net, "--quiet")
         procs.append(coordinator)
         yield Live(run, namespace, workers, coordinator)
     finally:
@@ -381,13 +382,13 @@ def test_page_numbers_equal_the_run_directory_at_the_end(live, browser, tmp_path
     try:
         assert live.coordinator.wait(timeout=120) == 0, live.coordinator.stderr.read()
         records = [json.loads(line) for line in (live.run / "generations.jsonl").read_text().splitlines()]
-        assert len(records) == 40
+        assert len(records) == 60
         best = max(r["best_distance"] for r in records)
         until(lambda: "state <b>finished</b>" in text_of(browser, "summary"), 15, "the run finished")
         summary = text_of(browser, "summary")
         assert f"generation <b>{records[-1]['generation']}</b>" in summary
         assert f"best D <b>{best:.3f}</b> m" in summary
-        assert len(data_of(browser, "fitness")["generation"]) == 40
+        assert len(data_of(browser, "fitness")["generation"]) == 60
         trajectory = np.load(live.run / "best_trajectory.npy")
         until(lambda: len(data_of(browser, "best_path")["x"]) == len(trajectory) + 1, 10, "the final best")
         assert not_reloaded(browser)

@@ -103,6 +103,7 @@ class Follower:
         self._stop = threading.Event()
         self._declared: list = []
         self._links: dict[str, RosLink] = {}
+        self._left: dict[str, object] = {}  # runs whose coordinator's token went: a mark per leaving
         self._threads = [threading.Thread(target=self._watch_directories, daemon=True)]
         if session is not None:
             self._threads.append(threading.Thread(target=self._watch_workers, daemon=True))
@@ -147,10 +148,20 @@ class Follower:
             self.board.take_status(doc)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        """A run's coordinator left: gone, unless its end status arrives within GRACE s."""
-        if sample.kind == zenoh.SampleKind.DELETE:
-            run = str(sample.key_expr).split("/")[-2]
-            threading.Timer(GRACE, self.board.take_gone, (run,)).start()
+        """A run's coordinator left: gone, unless its end status arrives within GRACE s or it comes
+        back (a resume) before then."""
+        run = str(sample.key_expr).split("/")[-2]
+        if sample.kind != zenoh.SampleKind.DELETE:
+            self._left.pop(run, None)
+            return
+        left = self._left[run] = object()
+
+        def judge() -> None:
+            if self._left.get(run) is left:
+                del self._left[run]
+                self.board.take_gone(run)
+
+        threading.Timer(GRACE, judge).start()
 
     def _watch_workers(self) -> None:
         while not self._stop.is_set():
