@@ -13,6 +13,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -164,18 +165,23 @@ def browser():
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,3400"):
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,2600"):
         options.add_argument(arg)
     driver = webdriver.Chrome(options=options, service=Service(DRIVER))
     yield driver
     driver.quit()
 
 
-def start_dashboard(*args: str, host: str = "127.0.0.1") -> tuple[subprocess.Popen, str]:
-    """``animat dashboard ARGS`` on a free port: the process and its URL (its first line)."""
-    proc = spawn("dashboard", "--host", host, "--port", str(free_loopback_port()), *map(str, args))
+def start_dashboard(*args: str, log: Path, host: str = "127.0.0.1") -> tuple[subprocess.Popen, str]:
+    """``animat dashboard ARGS`` on a free port, its stderr to the file ``log`` (a pipe nobody reads
+    would stop it once full): the process and its URL (its first line)."""
+    command = ["dashboard", "--host", host, "--port", str(free_loopback_port()), *map(str, args)]
+    with open(log, "w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "coordinator.cli", *command], stdout=subprocess.PIPE, stderr=err, text=True
+        )
     line = proc.stdout.readline()
-    assert f"http://{host}:" in line, proc.stderr.read()
+    assert f"http://{host}:" in line, log.read_text()
     return proc, line.split()[2]
 
 
@@ -245,7 +251,7 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
     until(lambda: (run / "config.json").exists() or experiment.poll() is not None, 60, "the run's directory")
     # the page follows the experiment as it goes; served on another address than 127.0.0.1 (still this
     # host's loopback), which the dashboard warns of
-    proc, url = start_dashboard(run, exp, host="127.0.0.2")
+    proc, url = start_dashboard(run, exp, log=tmp_path / "dashboard.log", host="127.0.0.2")
     try:
         load(browser, url)
         assert experiment.wait(timeout=120) == 0, experiment.stderr.read()
@@ -278,7 +284,7 @@ def test_a_saved_run_and_an_experiment_open_with_no_network(tmp_path, browser):
         browser.save_screenshot(str(tmp_path / "dashboard.png"))
         stop_processes([proc])
     port = url.rsplit(":", 1)[1].strip("/")
-    assert proc.stderr.read().splitlines() == [
+    assert (tmp_path / "dashboard.log").read_text().splitlines() == [
         f"animat: dashboard: warning: listening on 127.0.0.2: anyone who reaches port {port} sees the runs"
     ]
 
@@ -308,7 +314,8 @@ def live(router, browser, tmp_path_factory):
         first = spawn("evolve", *LIVE, "--generations", "3", *net, "--out", run)
         procs.append(first)
         until(lambda: (run / "config.json").exists() or first.poll() is not None, 60, "the run's directory")
-        dashboard, url = start_dashboard(*net, run)  # while the first 3 generations run
+        # while the first 3 generations run
+        dashboard, url = start_dashboard(*net, run, log=run.parent / "dashboard.log")
         procs.append(dashboard)
         assert first.wait(timeout=120) == 0, first.stderr.read()
         load(browser, url)

@@ -191,10 +191,11 @@ def _worker_rows(snap: Snapshot) -> dict:
 
 def build(doc: Document, board: Board) -> None:
     """Lay out the page in ``doc`` and keep it drawn from ``board``."""
-    header = Div(name="header", sizing_mode="stretch_width")
+    # Divs changing while a run goes are of a fixed height: a new text then lays out nothing else
+    header = Div(name="header", sizing_mode="stretch_width", height=70)
     runs = _table("runs", RUN_COLUMNS)
     pick = Select(title="run shown below", options=[], name="run_select")
-    summary = Div(name="summary", sizing_mode="stretch_width")
+    summary = Div(name="summary", sizing_mode="stretch_width", height=40)
 
     fitness = ColumnDataSource(_fitness_data(None), name="fitness")
     by_gen = figure(
@@ -248,7 +249,7 @@ def build(doc: Document, board: Board) -> None:
         title="its range readings (m)", x_range=SENSORS, width=360, height=260, y_range=(0, 5.2), tools="save"
     )
     range_fig.vbar(x="sensor", top="range", source=ranges, width=0.7)
-    robot_info = Div(name="robot_info", width=400)
+    robot_info = Div(name="robot_info", width=400, height=80)
 
     grid = _table("experiment_grid", {"arm": "arm"}, height=180)
     report = Div(name="report", sizing_mode="stretch_width")
