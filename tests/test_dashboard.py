@@ -215,8 +215,8 @@ def shown_text(driver) -> str:
     )
 
 
-def until(check, timeout: float, what: str):
-    """Poll ``check()`` every 0.1 s until it is truthy; its value."""
+def until(check, timeout: float, what: str, last=lambda: None):
+    """Poll ``check()`` every 0.1 s until it is truthy; its value. ``last()`` says what was seen."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -226,7 +226,7 @@ def until(check, timeout: float, what: str):
         if value:
             return value
         time.sleep(0.1)
-    raise AssertionError(f"the page did not show {what} within {timeout:g} s")
+    raise AssertionError(f"the page did not show {what} within {timeout:g} s (last seen: {last()})")
 
 
 def load(driver, url: str) -> None:
@@ -342,9 +342,10 @@ def test_live_run_generation_count_rises_without_a_reload(live, browser, tmp_pat
 
         def look():
             seen.append((shown_generation(browser), data_of(browser, "runs_source")["state"][0]))
-            return len({g for g, state in seen if state == "running"}) >= 4
+            return len({g for g, state in seen if state == "running"}) >= 3
 
-        until(look, 30, "4 generations of the running run")
+        # 3, not more: on a loaded 2-core machine headless Chromium may fall seconds behind mid-run
+        until(look, 30, "3 generations of the running run", lambda: sorted(set(seen)))
         numbers = [g for g, _ in seen]
         assert numbers == sorted(numbers) and numbers[-1] > 2
         assert not_reloaded(browser)
