@@ -3,6 +3,7 @@
 import itertools
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -188,12 +189,18 @@ def test_an_impersonating_worker_is_judged_apart_and_the_worker_keeps_its_work(
     run(tmp_path, "local", "--in-process")
     assert fitness_columns(tmp_path / "zenoh") == fitness_columns(tmp_path / "local")
     said = " ".join(proc.stderr.split())  # rich wraps lines at 80 columns
-    assert f"worker id {worker_id} is announced by a second session" in said, said
-    assert f"worker {worker_id} quarantined" not in said
+    packed = "".join(said.split())  # rich may fold the long token key anywhere
+    second = re.search(
+        rf"workerid{worker_id}isannouncedbyasecondsession\((\S+?)\):takingitasanotherworker,(\S+?);", packed
+    )
+    assert second, said
+    # whichever token the coordinator saw first keeps the plain id
+    impostor_name, real_name = (second[2], worker_id) if second[1].endswith(zid) else (worker_id, second[2])
+    assert f"worker {real_name} quarantined" not in said
     served = {
         w for g in map(json.loads, (tmp_path / "zenoh/generations.jsonl").open()) for w in g["evaluated_by"]
     }
-    assert worker_id in served and f"{worker_id}@{zid[:8]}" not in served
+    assert real_name in served and impostor_name not in served
     impostor.undeclare()
 
 
