@@ -68,6 +68,7 @@ def test_router_and_two_workers_equal_in_process(tmp_path, router, namespace, wo
     assert over_zenoh(tmp_path, router, namespace, args, "zenoh") == in_process(tmp_path, args, "local")
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_one_and_three_workers_give_identical_results(tmp_path, router, namespace, workers):
     reference = in_process(tmp_path, PITT1, "local")
     first = workers(1)
