@@ -187,6 +187,7 @@ def good_request(rule_sets) -> Request:
     )
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_bad_requests_get_error_replies_and_the_worker_keeps_serving(namespace, workers, session):
     (proc,) = workers(1)
     worker_id = proc.args[proc.args.index("--id") + 1]
@@ -252,6 +253,7 @@ def test_workers_refusing_every_request_are_quarantined(tmp_path, router, namesp
     assert sorted(q["worker"] for q in quarantine) == ids
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_workers_command_lists_live_workers(router, namespace, workers):
     workers(2, "--capacity", "5")
     out = animat("workers", "--connect", router, "--namespace", namespace, "--json").stdout
@@ -286,6 +288,7 @@ def test_generation_records_are_published_on_the_run_key(tmp_path, router, names
     assert str(received[0].key_expr) == f"{namespace}/run/published/generation"
 
 
+@pytest.mark.slow  # multi-process (the quick loop has none)
 def test_sigterm_mid_request_stops_the_worker_at_once_with_retryable_replies(namespace, workers, session):
     (proc,) = workers(1)
     worker_id = proc.args[proc.args.index("--id") + 1]
