@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -10,7 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from shared.maze import Maze
 from shared.rules import FIELDS
+
+CIRCLING = np.column_stack([np.array(list(itertools.product((1, 2, 3), repeat=5))), np.full(3**5, 13)])
+"""A rule set (243 rules: every antecedent, a hard turn) that circles and never collides in OPEN_MAZE."""
+OPEN_MAZE = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
+"""An empty 10 m × 10 m maze, started in its middle."""
 
 FITNESS_COLUMNS = (
     "generation",

@@ -1,6 +1,5 @@
 """Distributed evaluation with real processes and real zenoh on loopback (no mocks)."""
 
-import itertools
 import json
 import os
 import signal
@@ -26,7 +25,7 @@ from shared.protocol import (
 )
 from shared.rules import random_rule_set
 from shared.sim import Robot, run_trials
-from tests.helpers import PITT1, animat, fitness_columns, spawn
+from tests.helpers import CIRCLING, OPEN_MAZE, PITT1, animat, fitness_columns, spawn
 
 MICH1 = ["--algorithm", "mich1", "--maze", "corridor", "--seed", "12", "--generations", "8"]
 
@@ -292,16 +291,13 @@ def test_generation_records_are_published_on_the_run_key(tmp_path, router, names
 def test_sigterm_mid_request_stops_the_worker_at_once_with_retryable_replies(namespace, workers, session):
     (proc,) = workers(1)
     worker_id = proc.args[proc.args.index("--id") + 1]
-    combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
-    circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
-    open_maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
-    long = good_request(np.stack([circling] * 8))
-    long.maze, long.max_steps, long.trajectories = open_maze, 1_000_000, False  # minutes of work
+    long = good_request(np.stack([CIRCLING] * 8))
+    long.maze, long.max_steps, long.trajectories = OPEN_MAZE, 1_000_000, False  # minutes of work
     first = session.get(eval_key(namespace, worker_id), payload=encode_request(long), timeout=120)
     while not worker_info(session, namespace, worker_id)["busy"]:
         pass
     queued = session.get(
-        eval_key(namespace, worker_id), payload=encode_request(good_request(circling[None])), timeout=120
+        eval_key(namespace, worker_id), payload=encode_request(good_request(CIRCLING[None])), timeout=120
     )
     while worker_info(session, namespace, worker_id)["queued"] < 1:
         pass

@@ -7,7 +7,6 @@ requests at one real worker process over zenoh on loopback.
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 import struct
@@ -34,6 +33,7 @@ from shared.protocol import (
 )
 from shared.rules import random_rule_set
 from shared.sim import Robot, run_trials
+from tests.helpers import CIRCLING, OPEN_MAZE
 from worker.sim.backend import SimulatedBackend
 
 
@@ -277,11 +277,9 @@ def test_a_full_queue_gives_busy_replies_and_a_late_request_is_abandoned(namespa
     (proc,) = workers(1, "--max-queued", "1")
     worker_id = proc.args[proc.args.index("--id") + 1]
     key = eval_key(namespace, worker_id)
-    combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
-    circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
     long = valid_request()
-    long.rule_sets, long.seeds = np.stack([circling] * 4), np.arange(4)
-    long.maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
+    long.rule_sets, long.seeds = np.stack([CIRCLING] * 4), np.arange(4)
+    long.maze = OPEN_MAZE
     long.max_steps, long.trajectories, long.timeout = 1_000_000, False, 1.0
     started = time.monotonic()
     running = session.get(key, payload=encode_request(long), timeout=30)

@@ -1,6 +1,5 @@
 """A pool that a lying, broken or silent worker cannot corrupt or stall: real processes on loopback."""
 
-import itertools
 import json
 import math
 import re
@@ -17,19 +16,16 @@ from shared.protocol import PROTOCOL_VERSION, Request, decode_error, encode_requ
 from shared.rules import random_rule_set
 from shared.sim import Robot
 from tests.conftest import wait_for_workers
-from tests.helpers import PITT1, animat, fitness_columns
+from tests.helpers import CIRCLING, OPEN_MAZE, PITT1, animat, fitness_columns
 
 pytestmark = pytest.mark.slow
 
 
 def circling_request(n: int) -> Request:
     """n rule sets that circle for ever in an open maze, 10^6 steps each: seconds of work apiece."""
-    combos = np.array(list(itertools.product((1, 2, 3), repeat=5)))
-    circling = np.column_stack([combos, np.full(len(combos), 13)])  # never collides in an open maze
-    open_maze = Maze(size=(10.0, 10.0), starts={"c": (5.0, 5.0, 0.0)})
-    rule_sets = np.stack([circling] * n)
+    rule_sets = np.stack([CIRCLING] * n)
     return Request(
-        rule_sets, np.arange(n), open_maze, None, Robot(), FuzzySystem(), 1_000_000, trajectories=False
+        rule_sets, np.arange(n), OPEN_MAZE, None, Robot(), FuzzySystem(), 1_000_000, trajectories=False
     )
 
 
